@@ -1,0 +1,27 @@
+# The two commands of the README: `make demo` and `make test`. Each does its own set-up.
+.PHONY: setup demo test golden bench clean
+
+VENV := .venv
+DEMDECK := $(VENV)/bin/demdeck
+# pytest workers: the machine's cores (engine runs are single-threaded processes)
+JOBS ?= $(shell nproc 2>/dev/null || echo 2)
+
+setup:
+	@bash scripts/setup.sh
+
+demo: setup
+	$(DEMDECK) doctor
+	$(DEMDECK) estimate studies/proppant_compression.toml
+	$(DEMDECK) run studies/proppant_compression.toml --engine liggghts --out runs/demo --overwrite
+
+test: setup
+	$(VENV)/bin/python -m pytest -n $(JOBS) -q -p no:cacheprovider
+
+golden: setup
+	$(VENV)/bin/python scripts/regen_golden.py
+
+bench: setup
+	$(VENV)/bin/python -m bench
+
+clean:
+	rm -rf runs .pytest_cache

@@ -1,0 +1,3 @@
+"""demdeck: typed granular scenes -> LIGGGHTS/LAMMPS decks -> runs -> stress tables."""
+
+__version__ = "0.1.0"

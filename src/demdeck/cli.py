@@ -1,0 +1,177 @@
+"""Command-line front end: a thin layer over the library. Errors go to stderr as one sentence, with the
+error class's exit code and no traceback."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import DemError
+
+
+def _scene_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", type=Path, help="scene file (TOML)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value by its dotted path; VALUE is read as TOML (repeatable)")
+
+
+def _prepare(args):
+    from .backends import prepare
+    from .scene import load_scene
+
+    return prepare(load_scene(args.scene, args.overrides), args.engine)
+
+
+def cmd_doctor(args) -> int:
+    from .doctor import report
+
+    lines, ok = report()
+    print("\n".join(lines))
+    return 0 if ok else 1
+
+
+def cmd_estimate(args) -> int:
+    from .backends import get
+    from .calibration import load_cost
+    from .physics import estimate, stability_problems
+    from .scene import load_scene
+
+    loaded = load_scene(args.scene, args.overrides)
+    get(args.engine)
+    est = estimate(loaded.scene, load_cost(args.engine))
+    problems = stability_problems(loaded.scene)
+    data = est.as_dict() | {"engine": args.engine, "problems": problems}
+    if args.json:
+        print(json.dumps(data, indent=2))
+    else:
+        rows = [
+            ("Rayleigh time T_R", f"{est.rayleigh_time_s:.4g} s"),
+            (f"Hertz contact time at {est.hertz_speed_m_s:g} m/s", f"{est.hertz_time_s:.4g} s"),
+            ("time step dt", f"{est.dt_s:.4g} s ({est.dt_over_rayleigh:.3g} T_R, "
+                             f"{est.steps_per_contact:.1f} steps per contact)"),
+            ("Young's modulus used", f"{est.youngs_modulus_pa:.4g} Pa"),
+            ("particles", f"{est.particles}"),
+            ("steps", f"{est.steps} ({', '.join(f'{k} {v}' for k, v in est.stage_steps)})"),
+            ("particle-steps", f"{est.particle_steps:.4g}"),
+            ("predicted wall time", f"{est.predicted_wall_s:.3g} s on 1 core "
+                                    f"({est.cost_per_particle_step_s:.3g} s per particle-step)"),
+        ]
+        width = max(len(k) for k, _ in rows)
+        for k, v in rows:
+            print(f"{k:<{width}}  {v}")
+        for p in problems:
+            print(f"refused: {p}")
+    return 0 if not problems else 2
+
+
+def cmd_render(args) -> int:
+    from .runner import write_run_dir
+
+    prepared = _prepare(args)
+    out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
+    print(f"rendered {prepared.engine} deck for scene {prepared.scene.name} ({prepared.scene_id}) in {out}")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .runner import raise_for, runner_for, write_run_dir
+
+    if args.np < 1:
+        raise DemError(f"--np must be at least 1 (got {args.np})")
+    prepared = _prepare(args)
+    from .tables import render_markdown, stress_table, write_tables
+
+    out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
+    est = prepared.estimate
+    print(f"running {prepared.scene.name} ({prepared.scene_id}) on {prepared.engine}, {args.np} rank(s): "
+          f"~{est.particles} particles, {est.steps} steps, dt {est.dt_s:.3g} s", file=sys.stderr)
+    result = runner_for(prepared.engine).run(out, prepared, np=args.np, timeout_s=args.timeout)
+    try:
+        table = stress_table(out)
+        write_tables(out, table)
+    except DemError as exc:
+        if result.status == "completed":
+            raise
+        print(f"demdeck: no table from the partial outputs: {exc}", file=sys.stderr)
+        table = None
+    raise_for(result)
+    print(f"done in {result.wall_s:.1f} s; tables in {out}/stress.csv and stress.parquet", file=sys.stderr)
+    if table is not None and not args.quiet:
+        print(render_markdown(table))
+    return 0
+
+
+def cmd_table(args) -> int:
+    from .tables import render_markdown, stress_table
+
+    table = stress_table(args.run_dir, dt_s=args.dt)
+    if args.format == "csv":
+        table.to_csv(sys.stdout, index=False)
+    elif args.format == "markdown":
+        print(render_markdown(table))
+    else:
+        if args.output is None:
+            raise DemError("--format parquet needs --output FILE (Parquet is binary)")
+        from .runner import write_bytes_atomic
+        import io
+
+        buf = io.BytesIO()
+        table.to_parquet(buf, index=False)
+        write_bytes_atomic(Path(args.output), buf.getvalue())
+        print(f"wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="demdeck", description=__doc__)
+    ap.add_argument("--version", action="version", version=f"demdeck {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("doctor", help="engines found, versions, what is missing and how to get it")
+    p.set_defaults(func=cmd_doctor)
+
+    p = sub.add_parser("estimate", help="T_R, Hertz time, dt, particles, steps and predicted cost")
+    _scene_args(p)
+    p.add_argument("--engine", default="liggghts")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_estimate)
+
+    for name, func, helptext in (("render", cmd_render, "write the deck and meshes into --out"),
+                                 ("run", cmd_run, "render, run the engine, and write the stress table")):
+        p = sub.add_parser(name, help=helptext)
+        _scene_args(p)
+        p.add_argument("--engine", default="liggghts")
+        p.add_argument("--out", type=Path, required=True, help="run directory")
+        p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+        if name == "run":
+            p.add_argument("--np", type=int, default=1, help="MPI ranks")
+            p.add_argument("--timeout", type=float, default=None, help="stop the engine after this many seconds")
+            p.add_argument("--quiet", action="store_true", help="do not print the table")
+        p.set_defaults(func=func)
+
+    p = sub.add_parser("table", help="stress-versus-step table of a run directory or a LIGGGHTS post/ folder")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--format", choices=("csv", "parquet", "markdown"), default="markdown")
+    p.add_argument("--output", type=Path, default=None, help="file for --format parquet")
+    p.add_argument("--dt", type=float, default=None, help="time step (s) when no log gives it")
+    p.set_defaults(func=cmd_table)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except DemError as exc:
+        print(f"demdeck: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("demdeck: interrupted; what was written is kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

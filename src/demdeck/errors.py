@@ -1,0 +1,49 @@
+"""Error classes. Each maps to one exit code of the CLI and carries one clear sentence."""
+
+
+class DemError(Exception):
+    """Base of every error demdeck raises on purpose."""
+
+    exit_code = 1
+
+
+class SceneError(DemError):
+    """A scene value is missing, misspelt or out of its allowed range."""
+
+    exit_code = 2
+
+
+class UnsupportedFeature(DemError):
+    """The chosen backend cannot express something the scene asks for."""
+
+    exit_code = 3
+
+
+class RenderError(DemError):
+    """A deck could not be rendered (a template bug or an unsafe value)."""
+
+    exit_code = 4
+
+
+class EngineNotFound(DemError):
+    """The engine binary or module is not installed."""
+
+    exit_code = 5
+
+
+class EngineFailed(DemError):
+    """The engine started but did not finish cleanly."""
+
+    exit_code = 6
+
+
+class ParseError(DemError):
+    """An engine output file is malformed; names the file and, where known, the line."""
+
+    exit_code = 7
+
+    def __init__(self, path, message, line=None):
+        self.path = str(path)
+        self.line = line
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {message}")

@@ -1,0 +1,111 @@
+"""Parsers of engine outputs, one module per format; every table they return has a ``step`` column.
+
+- ``log``: LIGGGHTS/LAMMPS logs (thermo blocks, banner, timesteps, ERROR lines, lost atoms, NaN).
+- ``vtk``: LIGGGHTS legacy VTK dumps (mesh stress and particles), read with pyvista and validated.
+- ``stl``: LIGGGHTS STL mesh dumps (wall position), read with trimesh and validated.
+- ``avetime``: ``fix ave/time`` output files.
+
+Malformed input raises :class:`demdeck.errors.ParseError` naming the file (and line where known).
+
+The small helpers below (series discovery by the step number in a file name) are shared by the format
+modules; they are defined before the submodule imports at the bottom of this file on purpose.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from ..errors import ParseError
+
+__all__ = [
+    "step_from_name", "series", "group_series",
+    "read_log", "Log", "read_thermo", "lost_atoms", "first_nan",
+    "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk", "vtk_kind", "MeshStress",
+    "read_stl", "wall_position", "wall_position_series", "StlWall",
+    "read_avetime",
+]
+
+_TRAILING_STEP = re.compile(r"(\d+)(?=\.[^.]+$)")
+_SERIES_NAME = re.compile(r"^(?P<prefix>.+?)[_.\-]?(?P<step>\d+)\.(?P<ext>vtk|stl)$", re.IGNORECASE)
+
+
+def step_from_name(path: str | os.PathLike) -> int:
+    """The step number a LIGGGHTS dump carries in its file name: the digits just before the extension.
+
+    ``post/mesh_lower_2000.vtk`` -> 2000.  Steps are not zero-padded, so sort on this number, never on
+    the name (``mesh_2000.vtk`` sorts before ``mesh_400.vtk`` as text).
+    """
+    m = _TRAILING_STEP.search(Path(path).name)
+    if m is None:
+        raise ParseError(path, "file name carries no step number before its extension")
+    return int(m.group(1))
+
+
+def series(pattern: str, base: str | os.PathLike = ".") -> list[tuple[int, Path]]:
+    """Files matching a dump pattern with one ``*`` (as in the deck), as ``(step, path)`` sorted by step.
+
+    The ``*`` must stand for digits only: ``post/mesh_*.vtk`` matches ``post/mesh_400.vtk`` but not
+    ``post/mesh_upper_400.vtk``.  Two files for the same step (``mesh_400`` and ``mesh_0400``) are an
+    error.  A pattern that matches nothing gives an empty list.
+    """
+    name_pattern = Path(pattern).name
+    if pattern.count("*") != 1 or name_pattern.count("*") != 1:
+        raise ParseError(pattern, "a dump pattern must contain exactly one '*' (where the step goes), "
+                                  "in the file name")
+    folder = Path(base) / Path(pattern).parent
+    head, tail = name_pattern.split("*")
+    rx = re.compile(re.escape(head) + r"(\d+)" + re.escape(tail))
+    out: dict[int, Path] = {}
+    if not folder.is_dir():
+        return []
+    for p in sorted(folder.iterdir()):
+        m = rx.fullmatch(p.name)
+        if m is None or not p.is_file():
+            continue
+        step = int(m.group(1))
+        if step in out:
+            raise ParseError(p, f"two files for step {step} in series {pattern!r}: {out[step].name} and {p.name}")
+        out[step] = p
+    return sorted(out.items())
+
+
+def group_series(folder: str | os.PathLike, ext: str) -> dict[str, list[tuple[int, Path]]]:
+    """Dump series in ``folder`` by file-name prefix: ``{"mesh": [(0, .../mesh_0.vtk), ...], ...}``.
+
+    The prefix is the name without the trailing step (and one ``_``, ``.`` or ``-`` before it):
+    ``mesh_lower_400.vtk`` -> ``mesh_lower``, ``dump400.stl`` -> ``dump``.  Files whose name carries no
+    trailing step are ignored.
+    """
+    groups: dict[str, dict[int, Path]] = {}
+    folder = Path(folder)
+    if not folder.is_dir():
+        return {}
+    for p in sorted(folder.iterdir()):
+        m = _SERIES_NAME.match(p.name)
+        if m is None or m.group("ext").lower() != ext.lower() or not p.is_file():
+            continue
+        g = groups.setdefault(m.group("prefix"), {})
+        step = int(m.group("step"))
+        if step in g:
+            raise ParseError(p, f"two files for step {step} with prefix {m.group('prefix')!r}: "
+                                f"{g[step].name} and {p.name}")
+        g[step] = p
+    return {k: sorted(v.items()) for k, v in sorted(groups.items())}
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """A file's text, bytes-tolerant (invalid UTF-8 becomes U+FFFD); ParseError if it cannot be read."""
+    try:
+        return Path(path).read_bytes().decode("utf-8", errors="replace")
+    except OSError as e:
+        raise ParseError(path, f"cannot read file: {e.strerror or e}") from None
+
+
+# submodules (after the helpers above, which they import)
+from .avetime import read_avetime  # noqa: E402
+from .log import Log, first_nan, lost_atoms, read_log, read_thermo  # noqa: E402
+from .stl import StlWall, read_stl, wall_position, wall_position_series  # noqa: E402
+from .vtk import (MeshStress, mesh_stress, mesh_stress_series, read_mesh_vtk,  # noqa: E402
+                  read_particles_vtk, vtk_kind)

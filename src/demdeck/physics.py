@@ -1,0 +1,226 @@
+"""Closed forms only: Rayleigh and Hertz times, overlaps, particle counts, cost and stability limits.
+
+Sources: Rayleigh time as in the seed lecture (and EDEM's manual); Hertz impact from Johnson (1985),
+"Contact Mechanics", sec. 11.4, with the 2.8683 constant of the exact integral; the spring-dashpot
+oscillator from the seed's hand calculation; LIGGGHTS' effective moduli from its hertz/history source
+(ENGINES.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .materials import PLATEN_STEEL, Material, proppant
+from .scene import AXES, Scene
+
+
+def rayleigh_time(radius_m: float, density: float, youngs: float, poisson: float) -> float:
+    """T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766), G = E / (2 (1 + nu))."""
+    g = youngs / (2.0 * (1.0 + poisson))
+    return math.pi * radius_m * math.sqrt(density / g) / (0.1631 * poisson + 0.8766)
+
+
+def effective_modulus(e1: float, nu1: float, e2: float | None = None, nu2: float | None = None) -> float:
+    """Y* = 1/((1-nu1^2)/E1 + (1-nu2^2)/E2); e2=None means a rigid partner."""
+    inv = (1.0 - nu1 ** 2) / e1
+    if e2 is not None:
+        inv += (1.0 - nu2 ** 2) / e2
+    return 1.0 / inv
+
+
+def hertz_impact(m_eff: float, r_eff: float, y_eff: float, v: float) -> dict[str, float]:
+    """Elastic Hertz impact at relative normal speed v: max overlap, max force, contact duration."""
+    delta = (15.0 * m_eff * v ** 2 / (16.0 * y_eff * math.sqrt(r_eff))) ** 0.4
+    fmax = 4.0 / 3.0 * y_eff * math.sqrt(r_eff) * delta ** 1.5
+    tc = 2.8683 * (m_eff ** 2 / (r_eff * y_eff ** 2 * v)) ** 0.2
+    return {"max_overlap_m": delta, "max_force_n": fmax, "contact_time_s": tc}
+
+
+def spring_dashpot(k: float, gamma: float, m_eff: float) -> dict[str, float]:
+    """Linear spring-dashpot: zeta = gamma/(2 sqrt(k m)), e = exp(-pi zeta/sqrt(1-zeta^2)), t_c."""
+    w0 = math.sqrt(k / m_eff)
+    zeta = gamma / (2.0 * math.sqrt(k * m_eff))
+    if zeta >= 1.0:
+        return {"zeta": zeta, "restitution": 0.0, "contact_time_s": math.inf}
+    root = math.sqrt(1.0 - zeta ** 2)
+    return {"zeta": zeta, "restitution": math.exp(-math.pi * zeta / root), "contact_time_s": math.pi / (w0 * root)}
+
+
+def sphere_mass(diameter: float, density: float) -> float:
+    return density * math.pi / 6.0 * diameter ** 3
+
+
+# ---------------------------------------------------------------- scene-level estimates
+@dataclass(frozen=True)
+class Estimate:
+    rayleigh_time_s: float
+    hertz_time_s: float
+    hertz_speed_m_s: float
+    dt_s: float
+    dt_over_rayleigh: float
+    steps_per_contact: float
+    particles: int
+    steps: int
+    particle_steps: float
+    cost_per_particle_step_s: float
+    predicted_wall_s: float
+    youngs_modulus_pa: float
+    stage_steps: tuple[tuple[str, int], ...]
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["stage_steps"] = dict(self.stage_steps)
+        return d
+
+
+#: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
+#: like the CI's (LIGGGHTS 3.8, ENGINES.md: 4.27 M particle-steps/s for a settled 5k bed).
+DEFAULT_COST_PER_PARTICLE_STEP_S = 1.0 / 4.27e6
+
+
+def particle_material(scene: Scene) -> Material:
+    base = proppant(scene.material.proppant)
+    m = scene.material
+    return Material(
+        base.name, base.youngs_modulus_pa / m.softening, base.poissons_ratio,
+        m.density_kg_m3 or base.density_kg_m3,
+        m.restitution if m.restitution is not None else base.restitution,
+        m.friction if m.friction is not None else base.friction, base.source,
+    )
+
+
+def wall_material(scene: Scene) -> Material:
+    """The platen steel, softened by the same factor so the stiffness ratio to the grains is kept."""
+    p = particle_material(scene)
+    s = scene.material.softening
+    return Material(PLATEN_STEEL.name, PLATEN_STEEL.youngs_modulus_pa / s, PLATEN_STEEL.poissons_ratio,
+                    PLATEN_STEEL.density_kg_m3, p.restitution, p.friction, PLATEN_STEEL.source)
+
+
+def insertion_box(scene: Scene) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The insertion box: given, or the domain shrunk to the walls that bound it on each axis."""
+    ins = scene.insertion
+    if ins.lo_m is not None:
+        return tuple(ins.lo_m), tuple(ins.hi_m)
+    lo, hi = list(scene.domain.lo_m), list(scene.domain.hi_m)
+    bounds = [(p.axis, p.position_m) for p in scene.walls.planes]
+    bounds += [(m.axis, m.position_m) for m in scene.walls.meshes if m.position_m is not None]
+    centre = [(a + b) / 2 for a, b in zip(lo, hi)]
+    for axis, pos in bounds:
+        i = AXES.index(axis)
+        if pos <= centre[i]:
+            lo[i] = max(lo[i], pos)
+        else:
+            hi[i] = min(hi[i], pos)
+    return tuple(lo), tuple(hi)
+
+
+def mean_particle_volume(scene: Scene) -> float:
+    """Mean sphere volume of the mass-fraction distribution (number-weighted)."""
+    p = scene.particles
+    vols = [math.pi / 6 * d ** 3 for d in p.diameters_m]
+    # mass fraction f_i -> number fraction proportional to f_i / V_i (equal densities)
+    n = [f / v for f, v in zip(p.mass_fractions, vols)]
+    return sum(n_i * v for n_i, v in zip(n, vols)) / sum(n)
+
+
+def smallest_diameter(scene: Scene) -> float:
+    placed = scene.insertion.particles or []
+    return min([*scene.particles.diameters_m, *(p.diameter_m for p in placed)])
+
+
+def particle_count(scene: Scene) -> int:
+    ins = scene.insertion
+    if ins.particles is not None:
+        return len(ins.particles)
+    if ins.count is not None:
+        return ins.count
+    lo, hi = insertion_box(scene)
+    vol = math.prod(h - l for l, h in zip(lo, hi))
+    return int(ins.volume_fraction * vol / mean_particle_volume(scene))
+
+
+def characteristic_speed(scene: Scene) -> float:
+    """Impact speed that sets the Hertz contact time: the servo's top speed, or a fall over the box."""
+    speeds = [scene.contact.characteristic_velocity_m_s]
+    for p in scene.insertion.particles or []:
+        speeds.append(math.sqrt(sum(v * v for v in p.velocity_m_s)))
+    if scene.walls.servo is not None:
+        speeds.append(scene.walls.servo.vel_max_m_s)
+    g = math.sqrt(sum(a * a for a in scene.gravity_m_s2))
+    if g > 0:
+        speeds.append(math.sqrt(2 * g * max(scene.domain.size_m)))
+    return max(speeds)
+
+
+def timestep(scene: Scene) -> tuple[float, float]:
+    """(dt, T_R of the smallest particle)."""
+    mat = particle_material(scene)
+    r = smallest_diameter(scene) / 2
+    tr = rayleigh_time(r, mat.density_kg_m3, mat.youngs_modulus_pa, mat.poissons_ratio)
+    ts = scene.timestep
+    dt = ts.dt_s if ts.dt_s is not None else ts.rayleigh_fraction * tr
+    return dt, tr
+
+
+def hertz_time(scene: Scene) -> tuple[float, float]:
+    """Hertz contact duration of two of the smallest grains meeting at the characteristic speed."""
+    mat = particle_material(scene)
+    d = smallest_diameter(scene)
+    m = sphere_mass(d, mat.density_kg_m3)
+    y = effective_modulus(mat.youngs_modulus_pa, mat.poissons_ratio, mat.youngs_modulus_pa, mat.poissons_ratio)
+    v = characteristic_speed(scene)
+    return hertz_impact(m / 2, d / 4, y, v)["contact_time_s"], v
+
+
+def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
+    return [(s.name, s.steps if s.steps is not None else max(1, round(s.duration_s / dt)))
+            for s in scene.stages]
+
+
+def estimate(scene: Scene, cost_per_particle_step_s: float = DEFAULT_COST_PER_PARTICLE_STEP_S) -> Estimate:
+    dt, tr = timestep(scene)
+    th, v = hertz_time(scene)
+    st = stage_steps(scene, dt)
+    n = particle_count(scene)
+    steps = sum(s for _, s in st)
+    return Estimate(
+        rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
+        steps_per_contact=th / dt, particles=n, steps=steps, particle_steps=float(n) * steps,
+        cost_per_particle_step_s=cost_per_particle_step_s,
+        predicted_wall_s=float(n) * steps * cost_per_particle_step_s,
+        youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
+    )
+
+
+def neighbor_skin(scene: Scene) -> float:
+    """Neighbour-list skin: half the smallest radius (short lists, rebuilds every few hundred steps)."""
+    return 0.25 * smallest_diameter(scene)
+
+
+#: Fewest time steps per Hertz contact that still integrate a collision (ENGINES.md: 6-10 is the
+#: accepted floor; below about 3 the velocity-Verlet scheme blows up).
+MIN_STEPS_PER_CONTACT = 6.0
+
+
+def stability_problems(scene: Scene) -> list[str]:
+    """Reasons a scene cannot run stably, found from closed forms before any engine starts."""
+    problems = []
+    dt, tr = timestep(scene)
+    if dt > tr:
+        problems.append(f"timestep.dt_s ({dt:.3g} s) must be at most the Rayleigh time T_R = {tr:.3g} s "
+                        f"of the smallest grain (rayleigh_fraction at most 1); beyond it no run is stable")
+    th, v = hertz_time(scene)
+    if th / dt < MIN_STEPS_PER_CONTACT:
+        problems.append(f"timestep: dt = {dt:.3g} s resolves a Hertz contact at {v:.3g} m/s "
+                        f"({th:.3g} s) in only {th / dt:.1f} steps; allowed: at least "
+                        f"{MIN_STEPS_PER_CONTACT:g} (lower rayleigh_fraction to at most "
+                        f"{th / MIN_STEPS_PER_CONTACT / tr:.3g})")
+    servo = scene.walls.servo
+    if servo is not None:
+        limit = neighbor_skin(scene) / (2 * dt)
+        if servo.vel_max_m_s >= limit:
+            problems.append(f"walls.servo.vel_max_m_s ({servo.vel_max_m_s:g}) must be below "
+                            f"skin/(2 dt) = {limit:.3g} m/s for this time step")
+    return problems

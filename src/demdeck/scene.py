@@ -1,0 +1,506 @@
+"""Typed, frozen scene models in physics names and SI units, loaded from TOML.
+
+Every value that can reach a deck is typed here: numbers are finite floats or ints with an allowed
+range, names are short identifiers, and file paths are checked for existence and safe characters.
+Errors name the field path and the allowed range, in one sentence (`SceneError`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, model_validator
+
+from .errors import SceneError
+
+PSI_PA = 6894.757293168  # 1 psi in Pa (exact definition via lbf and inch)
+
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+
+
+# ---------------------------------------------------------------- bounded scalar types
+def _bounded(lo: float | None, hi: float | None, unit: str, *, lo_open: bool = False,
+             hi_open: bool = False):
+    def check(v: float) -> float:
+        if isinstance(v, bool) or not math.isfinite(v):
+            raise ValueError(f"must be a finite number{_range_text(lo, hi, unit, lo_open, hi_open)}")
+        bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
+        bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
+        if bad_lo or bad_hi:
+            raise ValueError(f"must be{_range_text(lo, hi, unit, lo_open, hi_open)} (got {v:g})")
+        return float(v)
+
+    return AfterValidator(check)
+
+
+def _range_text(lo, hi, unit, lo_open, hi_open) -> str:
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        left = "above" if lo_open else "at least"
+        right = "below" if hi_open else "at most"
+        return f" {left} {lo:g} and {right} {hi:g}{u}"
+    if lo is not None:
+        return f" {'above' if lo_open else 'at least'} {lo:g}{u}"
+    if hi is not None:
+        return f" {'below' if hi_open else 'at most'} {hi:g}{u}"
+    return ""
+
+
+def _int_bounded(lo: int, hi: int, what: str = ""):
+    def check(v: int) -> int:
+        if isinstance(v, bool) or not lo <= v <= hi:
+            raise ValueError(f"must be an integer from {lo} to {hi}{what} (got {v})")
+        return v
+
+    return AfterValidator(check)
+
+
+def _name(v: str) -> str:
+    if not NAME_RE.match(v):
+        raise ValueError("must be a name of 1-32 letters, digits or underscores starting with a letter")
+    return v
+
+
+Name = Annotated[str, AfterValidator(_name)]
+Length = Annotated[float, _bounded(-10.0, 10.0, "m")]
+Diameter = Annotated[float, _bounded(1e-6, 0.1, "m")]
+Fraction = Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)]
+Positive = Annotated[float, _bounded(0.0, None, "", lo_open=True)]
+Gain = Annotated[float, _bounded(0.0, 1e6, "")]
+Stress = Annotated[float, _bounded(0.0, 1e10, "Pa", lo_open=True)]
+StressPsi = Annotated[float, _bounded(0.0, 1.5e6, "psi", lo_open=True)]
+Steps = Annotated[int, _int_bounded(1, 10**10, " steps")]
+Seed = Annotated[int, _int_bounded(1, 2**31 - 1)]
+Accel = Annotated[float, _bounded(-1e4, 1e4, "m/s^2")]
+
+
+class Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+AXES = ("x", "y", "z")
+
+
+# ---------------------------------------------------------------- sections
+class MaterialSpec(Model):
+    proppant: Literal["silica_sand", "resin_coated", "ceramic"]
+    #: Young's modulus is divided by this factor (1 = real modulus). A speed/accuracy knob: the
+    #: Rayleigh time, and so the time step, grows as sqrt(softening); overlaps grow as softening^(2/3).
+    softening: Annotated[float, _bounded(1.0, 1e5, "")] = 1.0
+    restitution: Annotated[float, _bounded(0.05, 1.0, "", lo_open=True)] | None = None
+    friction: Annotated[float, _bounded(0.0, 10.0, "")] | None = None
+    density_kg_m3: Annotated[float, _bounded(100.0, 30000.0, "kg/m^3")] | None = None
+
+
+class ParticlesSpec(Model):
+    diameters_m: list[Diameter]
+    fractions: list[Fraction] | None = None
+
+    @model_validator(mode="after")
+    def _fractions(self):
+        if not 1 <= len(self.diameters_m) <= 16:
+            raise ValueError("particles.diameters_m must list 1 to 16 diameters")
+        fr = self.fractions
+        if fr is None:
+            if len(self.diameters_m) != 1:
+                raise ValueError("particles.fractions must be given (one per diameter) when there "
+                                 "is more than one diameter")
+            return self
+        if len(fr) != len(self.diameters_m):
+            raise ValueError(f"particles.fractions must have one entry per diameter "
+                             f"({len(self.diameters_m)}), got {len(fr)}")
+        if abs(sum(fr) - 1.0) > 1e-6:
+            raise ValueError(f"particles.fractions must sum to 1 (got {sum(fr):.6g})")
+        return self
+
+    @property
+    def mass_fractions(self) -> list[float]:
+        return list(self.fractions) if self.fractions is not None else [1.0]
+
+
+class DomainSpec(Model):
+    lo_m: tuple[Length, Length, Length]
+    hi_m: tuple[Length, Length, Length]
+
+    @model_validator(mode="after")
+    def _order(self):
+        for i, ax in enumerate(AXES):
+            if not self.hi_m[i] > self.lo_m[i]:
+                raise ValueError(f"domain.hi_m[{i}] ({ax}) must be above domain.lo_m[{i}]")
+        return self
+
+    @property
+    def size_m(self) -> tuple[float, float, float]:
+        return tuple(h - lo for lo, h in zip(self.lo_m, self.hi_m))
+
+
+class TimestepSpec(Model):
+    #: dt = rayleigh_fraction * T_R of the smallest particle (the accepted DEM rule of thumb:
+    #: 0.1-0.2 for dense packs; errors measured in ENGINES.md). At most 1: beyond it no run is stable.
+    rayleigh_fraction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
+    dt_s: Annotated[float, _bounded(0.0, 1.0, "s", lo_open=True)] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.rayleigh_fraction is None) == (self.dt_s is None):
+            raise ValueError("timestep needs exactly one of rayleigh_fraction or dt_s")
+        return self
+
+
+class ContactSpec(Model):
+    model: Literal["hertz", "hooke"] = "hertz"
+    tangential: Literal["history", "no_history"] = "history"
+    #: coefficient of rolling friction (constant directional torque model); absent = no rolling friction
+    rolling_friction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
+    #: cohesion energy density of the simplified JKR model; absent = no cohesion
+    cohesion_energy_density_j_m3: Annotated[float, _bounded(0.0, 1e9, "J/m^3", lo_open=True)] | None = None
+    #: impact speed used by the hooke model to derive its stiffness from E (LIGGGHTS convention)
+    characteristic_velocity_m_s: Annotated[float, _bounded(0.0, 1e3, "m/s", lo_open=True)] = 1.0
+
+
+class PlaneSpec(Model):
+    name: Name
+    axis: Literal["x", "y", "z"]
+    position_m: Length
+
+
+class MeshSpec(Model):
+    """A mesh wall: a plate generated to span the domain across `axis` at `position_m`, or a user STL."""
+
+    name: Name
+    axis: Literal["x", "y", "z"] = "z"
+    position_m: Length | None = None
+    #: path of an STL (metres), relative to the scene file; absent = demdeck generates a plate
+    file: str | None = None
+    #: STL length unit to convert from ("m", "mm", "um")
+    file_units: Literal["m", "mm", "um"] = "m"
+    #: cells per side of a generated plate (more cells: a finer stress map in the VTK dumps)
+    cells_per_side: Annotated[int, _int_bounded(1, 64)] = 4
+
+    @model_validator(mode="after")
+    def _where(self):
+        if self.file is None and self.position_m is None:
+            raise ValueError(f"walls.meshes '{self.name}' needs position_m for a generated plate, or a file")
+        return self
+
+
+class ServoSpec(Model):
+    """The one servo-controlled mesh wall. Its load comes from each stage's closure stress."""
+
+    mesh: Name
+    #: the plate moves toward -axis when it loads the pack if direction = -1
+    direction: Literal[-1, 1] = -1
+    vel_max_m_s: Annotated[float, _bounded(0.0, 100.0, "m/s", lo_open=True)]
+    kp: Gain = 1.0
+    ki: Gain = 0.0
+    kd: Gain = 0.0
+
+    @model_validator(mode="after")
+    def _gains(self):
+        if self.kp == self.ki == self.kd == 0.0:
+            raise ValueError("walls.servo gains kp, ki, kd may not all be zero")
+        return self
+
+
+class WallsSpec(Model):
+    planes: list[PlaneSpec] = []
+    #: grain-plane friction of the primitive planes; absent = the proppant's friction. 0 makes smooth
+    #: side walls, so side friction does not carry part of the load (the Janssen effect)
+    plane_friction: Annotated[float, _bounded(0.0, 10.0, "")] | None = None
+    meshes: list[MeshSpec] = []
+    servo: ServoSpec | None = None
+
+
+Speed = Annotated[float, _bounded(-1e3, 1e3, "m/s")]
+Spin = Annotated[float, _bounded(-1e7, 1e7, "rad/s")]
+
+
+class PlacedParticle(Model):
+    """One particle placed explicitly (verification cases, or a start shared by both engines)."""
+
+    diameter_m: Diameter
+    position_m: tuple[Length, Length, Length]
+    velocity_m_s: tuple[Speed, Speed, Speed] = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: tuple[Spin, Spin, Spin] = (0.0, 0.0, 0.0)
+
+
+POSITION_COLUMNS = ("diameter_m", "x_m", "y_m", "z_m")
+
+
+class InsertionSpec(Model):
+    """How particles enter: inserted once at random non-overlapping positions (`volume_fraction` or
+    `count`), or placed explicitly (`particles`, or `positions_file`: a CSV with columns
+    diameter_m, x_m, y_m, z_m and optionally vx_m_s, vy_m_s, vz_m_s, written e.g. by `demdeck positions`)."""
+
+    volume_fraction: Annotated[float, _bounded(0.0, 0.5, "", lo_open=True)] | None = None
+    count: Annotated[int, _int_bounded(1, 10**8)] | None = None
+    particles: list[PlacedParticle] | None = None
+    seed: Seed = 32452867
+    #: insertion box; absent = the space between the walls
+    lo_m: tuple[Length, Length, Length] | None = None
+    hi_m: tuple[Length, Length, Length] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("volume_fraction", "count", "particles") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("insertion needs exactly one of volume_fraction, count, particles or positions_file")
+        if (self.lo_m is None) != (self.hi_m is None):
+            raise ValueError("insertion needs both lo_m and hi_m, or neither")
+        if self.particles is not None and not 1 <= len(self.particles) <= 10**6:
+            raise ValueError("insertion.particles must list 1 to 1000000 particles")
+        return self
+
+    @property
+    def placed(self) -> bool:
+        return self.particles is not None
+
+
+class StageSpec(Model):
+    name: Name
+    steps: Steps | None = None
+    duration_s: Annotated[float, _bounded(0.0, 1e4, "s", lo_open=True)] | None = None
+    #: target closure stress on the servo plate during this stage (Pa); absent = servo holds still
+    closure_stress_pa: Stress | None = None
+    closure_stress_psi: StressPsi | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.steps is None) == (self.duration_s is None):
+            raise ValueError(f"stage '{self.name}' needs exactly one of steps or duration_s")
+        if self.closure_stress_pa is not None and self.closure_stress_psi is not None:
+            raise ValueError(f"stage '{self.name}' takes closure_stress_pa or closure_stress_psi, not both")
+        return self
+
+    @property
+    def target_stress_pa(self) -> float | None:
+        if self.closure_stress_psi is not None:
+            return self.closure_stress_psi * PSI_PA
+        return self.closure_stress_pa
+
+
+class OutputsSpec(Model):
+    #: the stress table's resolution: wall forces averaged over every step of each interval
+    every_steps: Annotated[int, _int_bounded(1, 10**9)] = 1000
+    #: per-cell wall stress as VTK (needed for the VTK stress columns); 0 = never
+    mesh_vtk_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: servo wall STL snapshots; 0 = never
+    wall_stl_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: particle VTK snapshots (positions, velocities, radii); 0 = never
+    particles_vtk_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+
+
+class Scene(Model):
+    name: Name
+    description: Annotated[str, AfterValidator(lambda s: _plain_text(s))] = ""
+    material: MaterialSpec
+    particles: ParticlesSpec
+    domain: DomainSpec
+    timestep: TimestepSpec
+    contact: ContactSpec = ContactSpec()
+    walls: WallsSpec = WallsSpec()
+    insertion: InsertionSpec
+    gravity_m_s2: tuple[Accel, Accel, Accel] = (0.0, 0.0, -9.81)
+    stages: list[StageSpec]
+    outputs: OutputsSpec = OutputsSpec()
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if not 1 <= len(self.stages) <= 64:
+            raise ValueError("stages must list 1 to 64 stages")
+        _unique("stages", [s.name for s in self.stages])
+        _unique("walls", [w.name for w in self.walls.planes] + [m.name for m in self.walls.meshes])
+        lo, hi = self.domain.lo_m, self.domain.hi_m
+        for p in self.walls.planes:
+            i = AXES.index(p.axis)
+            if not lo[i] <= p.position_m <= hi[i]:
+                raise ValueError(f"walls.planes '{p.name}'.position_m must lie in the domain "
+                                 f"{lo[i]:g} to {hi[i]:g} m along {p.axis}")
+        for m in self.walls.meshes:
+            if m.position_m is not None and m.file is None:
+                i = AXES.index(m.axis)
+                if not lo[i] < m.position_m < hi[i]:
+                    raise ValueError(f"walls.meshes '{m.name}'.position_m must lie strictly inside "
+                                     f"the domain {lo[i]:g} to {hi[i]:g} m along {m.axis}")
+        servo = self.walls.servo
+        loaded = [s.name for s in self.stages if s.target_stress_pa is not None]
+        if servo is not None:
+            if servo.mesh not in [m.name for m in self.walls.meshes]:
+                raise ValueError(f"walls.servo.mesh '{servo.mesh}' must name one of walls.meshes")
+        elif loaded:
+            raise ValueError(f"stage '{loaded[0]}' sets a closure stress but the scene has no walls.servo")
+        dmax = max(self.particles.diameters_m)
+        if min(self.domain.size_m) < dmax:
+            raise ValueError(f"domain must be at least one particle diameter ({dmax:g} m) across")
+        return self
+
+    # -- derived, pure
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+
+    def scene_id(self, mesh_checksums: dict[str, str] | None = None) -> str:
+        h = hashlib.sha256(self.canonical_json().encode())
+        for k in sorted(mesh_checksums or {}):
+            h.update(f"{k}={mesh_checksums[k]}".encode())
+        return h.hexdigest()[:16]
+
+
+def _unique(what: str, names: list[str]) -> None:
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise ValueError(f"{what} has the name '{n}' twice; names must be unique")
+        seen.add(n)
+
+
+def _plain_text(s: str) -> str:
+    if len(s) > 500 or any(ord(c) < 32 for c in s):
+        raise ValueError("must be at most 500 characters on one line")
+    return s
+
+
+# ---------------------------------------------------------------- loading
+class LoadedScene(BaseModel):
+    """A validated scene and the directory its relative paths (mesh files) are read from."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+    scene: Scene
+    base_dir: Path
+
+    def mesh_path(self, mesh: MeshSpec) -> Path | None:
+        return None if mesh.file is None else (self.base_dir / mesh.file)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """`KEY=VALUE` with VALUE read as TOML; a bare word is taken as a string."""
+    if "=" not in text:
+        raise SceneError(f"--set '{text}' must be KEY=VALUE with a dotted KEY, e.g. material.proppant=ceramic")
+    key, raw = text.split("=", 1)
+    path = key.strip().split(".")
+    if not all(NAME_RE.match(p) for p in path):
+        raise SceneError(f"--set key '{key}' must be a dotted path of field names, e.g. particles.diameters_m")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", raw.strip()):
+            value = raw.strip()
+        else:
+            raise SceneError(f"--set {key}: value {raw!r} is not a TOML value (quote strings, "
+                             f"e.g. '\"ceramic\"', or write lists as [0.0004])") from None
+    return path, value
+
+
+def apply_override(data: dict, path: list[str], value: Any) -> None:
+    node = data
+    for i, part in enumerate(path[:-1]):
+        nxt = node.get(part)
+        if isinstance(nxt, list) and path[i + 1].isdigit():
+            raise SceneError(f"--set {'.'.join(path)}: index lists by giving the whole list")
+        if nxt is None:
+            nxt = node[part] = {}
+        if not isinstance(nxt, dict):
+            raise SceneError(f"--set {'.'.join(path)}: '{part}' is not a table of fields")
+        node = nxt
+    node[path[-1]] = value
+
+
+def scene_from_dict(data: dict) -> Scene:
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as exc:
+        raise SceneError(_one_sentence(exc)) from None
+
+
+def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise SceneError(f"scene file {path} does not exist") from None
+    except (UnicodeDecodeError, IsADirectoryError, PermissionError) as exc:
+        raise SceneError(f"scene file {path} cannot be read as UTF-8 text ({exc.__class__.__name__})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"scene file {path} is not valid TOML: {exc}") from None
+    for ov in overrides:
+        apply_override(data, *parse_override(ov))
+    base_dir = path.resolve().parent
+    _expand_positions_file(data, base_dir)
+    scene = scene_from_dict(data)
+    loaded = LoadedScene(scene=scene, base_dir=base_dir)
+    for m in scene.walls.meshes:
+        mp = loaded.mesh_path(m)
+        if mp is not None and not mp.is_file():
+            raise SceneError(f"walls.meshes '{m.name}'.file: {mp} does not exist")
+    return loaded
+
+
+def _expand_positions_file(data: dict, base_dir: Path) -> None:
+    """Replace insertion.positions_file by the particles it lists (so the scene id covers them)."""
+    ins = data.get("insertion")
+    if not isinstance(ins, dict) or "positions_file" not in ins:
+        return
+    name = ins.pop("positions_file")
+    if not isinstance(name, str):
+        raise SceneError("scene field 'insertion.positions_file' must be a path string")
+    if "particles" in ins:
+        raise SceneError("insertion takes particles or positions_file, not both")
+    import pandas as pd
+
+    file = base_dir / name
+    try:
+        df = pd.read_csv(file)
+    except FileNotFoundError:
+        raise SceneError(f"insertion.positions_file: {file} does not exist") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise SceneError(f"insertion.positions_file: {file} is not a CSV table ({exc})") from None
+    missing = [c for c in POSITION_COLUMNS if c not in df.columns]
+    if missing:
+        raise SceneError(f"insertion.positions_file: {file} lacks the column(s) {', '.join(missing)}")
+    vel = [c for c in ("vx_m_s", "vy_m_s", "vz_m_s") if c in df.columns]
+    rows = []
+    for r in df.itertuples(index=False):
+        d = r._asdict()
+        p = {"diameter_m": d["diameter_m"], "position_m": [d["x_m"], d["y_m"], d["z_m"]]}
+        if len(vel) == 3:
+            p["velocity_m_s"] = [d[c] for c in vel]
+        rows.append(p)
+    ins["particles"] = rows
+
+
+def _one_sentence(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = _loc_text(err.get("loc", ()))
+    msg = err.get("msg", "is invalid")
+    msg = re.sub(r"^(Value error|Assertion failed), ", "", msg)
+    kind = err.get("type", "")
+    if kind == "extra_forbidden":
+        return f"scene field '{loc}' is not a known field (check its spelling)"
+    if kind == "missing":
+        return f"scene field '{loc}' is required but missing"
+    if kind == "literal_error":
+        return f"scene field '{loc}': {msg} (got {err.get('input')!r})"
+    if msg.startswith(("particles.", "domain.", "walls", "stage", "stages", "timestep", "insertion")):
+        return msg
+    prefix = f"scene field '{loc}'" if loc else "scene"
+    return f"{prefix} {msg}" if msg.startswith("must") else f"{prefix}: {msg}"
+
+
+def _loc_text(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif str(part).startswith(("function-after", "constrained", "union[")) or part in (
+                "float", "int", "str", "tuple", "list"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out
