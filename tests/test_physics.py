@@ -1,0 +1,88 @@
+"""Closed forms against hand-computed values and their defining identities."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from demdeck import physics
+from demdeck.materials import PROPPANTS
+from demdeck.scene import load_scene
+
+from conftest import STUDIES
+
+
+def test_rayleigh_time_by_hand():
+    # silica sand R = 0.2 mm: G = 70e9 / 2.34 = 2.991e10 Pa
+    g = 70e9 / (2 * 1.17)
+    expected = math.pi * 2e-4 * math.sqrt(2650 / g) / (0.1631 * 0.17 + 0.8766)
+    assert physics.rayleigh_time(2e-4, 2650, 70e9, 0.17) == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(2.068e-7, rel=1e-3)
+
+
+def test_hertz_impact_energy_balance():
+    """At max overlap all kinetic energy is elastic: 1/2 m v^2 = 8/15 Y* sqrt(R) delta^(5/2)."""
+    m, r, y, v = 1.5e-3, 5e-3, 2.6e10, 10.0
+    h = physics.hertz_impact(m, r, y, v)
+    energy = 8 / 15 * y * math.sqrt(r) * h["max_overlap_m"] ** 2.5
+    assert energy == pytest.approx(0.5 * m * v * v, rel=1e-12)
+    assert h["max_force_n"] == pytest.approx(4 / 3 * y * math.sqrt(r) * h["max_overlap_m"] ** 1.5)
+
+
+def test_hertz_contact_time_matches_integral():
+    """t_c = 2 * integral_0^dmax d(delta) / v(delta), v^2 = v0^2 - (16/15) Y* sqrt(R)/m delta^(5/2)."""
+    m, r, y, v0 = 2e-3, 1e-2, 3e10, 1.0
+    h = physics.hertz_impact(m, r, y, v0)
+    dmax = h["max_overlap_m"]
+    n = 200000
+    total = 0.0
+    for i in range(n):  # substitution delta = dmax (1 - s^2) removes the end singularity
+        s = (i + 0.5) / n
+        delta = dmax * (1 - s * s)
+        vel = math.sqrt(max(v0 * v0 * (1 - (delta / dmax) ** 2.5), 1e-300))
+        total += 2 * dmax * s / vel / n
+    assert h["contact_time_s"] == pytest.approx(2 * total, rel=2e-4)
+
+
+def test_spring_dashpot_restitution():
+    k, m = 1e5, 1e-3
+    zeta = 0.2
+    gamma = 2 * zeta * math.sqrt(k * m)
+    res = physics.spring_dashpot(k, gamma, m)
+    assert res["restitution"] == pytest.approx(math.exp(-math.pi * 0.2 / math.sqrt(0.96)))
+    assert res["contact_time_s"] == pytest.approx(math.pi / (math.sqrt(k / m) * math.sqrt(0.96)))
+    assert physics.spring_dashpot(k, 2 * math.sqrt(k * m), m)["restitution"] == 0.0
+
+
+def test_material_database_is_the_seed_table():
+    assert (PROPPANTS["silica_sand"].youngs_modulus_pa, PROPPANTS["silica_sand"].poissons_ratio) == (70e9, 0.17)
+    assert (PROPPANTS["resin_coated"].youngs_modulus_pa, PROPPANTS["resin_coated"].poissons_ratio) == (220e9, 0.19)
+    assert (PROPPANTS["ceramic"].youngs_modulus_pa, PROPPANTS["ceramic"].poissons_ratio) == (375e9, 0.22)
+    assert all(m.restitution == 0.3 and m.friction == 0.5 and m.source for m in PROPPANTS.values())
+
+
+def test_estimate_of_the_proppant_study():
+    scene = load_scene(STUDIES / "proppant_compression.toml").scene
+    est = physics.estimate(scene)
+    assert est.dt_s == pytest.approx(0.2 * est.rayleigh_time_s)
+    assert est.steps == sum(n for _, n in est.stage_steps)
+    assert 1000 < est.particles < 2000
+    assert est.predicted_wall_s == pytest.approx(est.particle_steps * est.cost_per_particle_step_s)
+    assert est.steps_per_contact > physics.MIN_STEPS_PER_CONTACT
+
+
+def test_softening_lengthens_the_time_step_as_sqrt():
+    a = load_scene(STUDIES / "smoke.toml").scene
+    b = load_scene(STUDIES / "smoke.toml", ["material.softening=100"]).scene
+    assert physics.timestep(b)[0] / physics.timestep(a)[0] == pytest.approx(10.0, rel=1e-9)
+
+
+def test_particle_count_uses_mass_fractions():
+    scene = load_scene(STUDIES / "proppant_compression.toml").scene
+    lo, hi = physics.insertion_box(scene)
+    vol = math.prod(h - l for l, h in zip(lo, hi))
+    v3, v4 = math.pi / 6 * 3e-4 ** 3, math.pi / 6 * 4e-4 ** 3
+    n3, n4 = 0.3 / v3, 0.7 / v4  # number per unit mass-volume
+    mean = (n3 * v3 + n4 * v4) / (n3 + n4)
+    assert physics.particle_count(scene) == int(0.35 * vol / mean)
