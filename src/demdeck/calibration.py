@@ -40,7 +40,7 @@ def record_cost(engine: str, wall_s: float, particle_steps: float, np: int = 1) 
     """Store the per-core cost of one measured run (wall time x ranks / particle-steps)."""
     if particle_steps <= 0 or wall_s <= 0:
         return
-    from .runner import write_json_atomic
+    from .fsutil import write_json_atomic
 
     recs = _records()
     recs.setdefault(engine, []).append(wall_s * np / particle_steps)

@@ -115,7 +115,7 @@ def cmd_table(args) -> int:
     else:
         if args.output is None:
             raise DemError("--format parquet needs --output FILE (Parquet is binary)")
-        from .runner import write_bytes_atomic
+        from .fsutil import write_bytes_atomic
         import io
 
         buf = io.BytesIO()

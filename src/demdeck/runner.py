@@ -24,29 +24,12 @@ from . import __version__
 from .backends import Prepared
 from .calibration import record_cost
 from .errors import DemError, EngineFailed, EngineNotFound
+from .fsutil import write_bytes_atomic, write_json_atomic  # noqa: F401 (positions.py imports it from here)
 from .scene import AXES
 
 RESULT = "result.json"
 SCREEN = "screen.txt"
 LOG = "log.liggghts"
-
-
-# ---------------------------------------------------------------- small atomic helpers
-def write_json_atomic(path: Path, data) -> None:
-    write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_run_dir(prepared: Prepared, out: Path, *, overwrite: bool = False) -> Path:
@@ -171,7 +154,9 @@ def openmpi_launcher() -> str:
 
 def liggghts_version() -> str | None:
     try:
-        out = subprocess.run([liggghts_binary(), "-h"], capture_output=True, timeout=30, stdin=subprocess.DEVNULL)
+        with tempfile.TemporaryDirectory() as scratch:  # `liggghts -h` still writes a log.liggghts
+            out = subprocess.run([liggghts_binary(), "-h"], capture_output=True, timeout=30,
+                                 stdin=subprocess.DEVNULL, cwd=scratch)
     except (EngineNotFound, OSError, subprocess.TimeoutExpired):
         return None
     m = _BANNER.search(out.stdout.decode("utf-8", errors="replace"))
@@ -215,7 +200,9 @@ class LiggghtsRunner:
             if np > (os.cpu_count() or 1):
                 launcher.insert(1, "--oversubscribe")
             cmd = launcher + cmd
-        return cmd
+        # line-buffered stdout: live progress, and the last lines survive an MPI abort
+        stdbuf = shutil.which("stdbuf")
+        return ([stdbuf, "-oL"] if stdbuf else []) + cmd
 
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
             progress: bool | None = None) -> RunResult:
