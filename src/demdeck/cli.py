@@ -82,7 +82,7 @@ def cmd_run(args) -> int:
     if args.np < 1:
         raise DemError(f"--np must be at least 1 (got {args.np})")
     prepared = _prepare(args)
-    from .tables import render_markdown, stress_table, write_tables
+    from .tables import plateaus, render_markdown, stress_table, write_tables
 
     out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
     est = prepared.estimate
@@ -100,8 +100,17 @@ def cmd_run(args) -> int:
     raise_for(result)
     print(f"done in {result.wall_s:.1f} s; tables in {out}/stress.csv and stress.parquet", file=sys.stderr)
     if table is not None and not args.quiet:
-        print(render_markdown(table))
+        print(render_markdown(table, columns=RUN_COLUMNS))
+        print("\nPlateaus (each stage's held load, averaged over every step once the servo settled):\n")
+        print(render_markdown(plateaus(table), columns=PLATEAU_COLUMNS))
     return 0
+
+
+#: What `demdeck run` prints; `demdeck table` prints every column.
+RUN_COLUMNS = ["step", "time_s", "stage", "wall", "mean_normal_stress_pa", "normal_stress_pa",
+               "shear_stress_pa", "wall_position_m"]
+PLATEAU_COLUMNS = ["stage", "wall", "first_step", "last_step", "mean_normal_stress_pa",
+                   "mean_normal_stress_std_pa", "target_stress_pa", "relative_error"]
 
 
 def cmd_table(args) -> int:

@@ -142,7 +142,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
             vtk = f"post/mesh_{m.name}_*.vtk"
             dumps.append(dict(id=Word(f"vtk_{m.name}"), style=Word("mesh/gran/VTK"),
                               every=out.mesh_vtk_every_steps, pattern=Word(vtk),
-                              args=[Word("stress"), Word(f"mesh_{m.name}")], binary=False))
+                              args=[Word("stress"), Word("area"), Word(f"mesh_{m.name}")], binary=True))
         if out.wall_stl_every_steps and is_servo:
             stl = f"post/wall_{m.name}_*.stl"
             dumps.append(dict(id=Word(f"stl_{m.name}"), style=Word("stl"), every=out.wall_stl_every_steps,
@@ -154,7 +154,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                           pattern=Word("post/particles_*.vtk"),
                           args=[Word(w) for w in ("id", "type", "x", "y", "z", "vx", "vy", "vz",
                                                   "fx", "fy", "fz", "omegax", "omegay", "omegaz", "radius")],
-                          binary=False))
+                          binary=True))
     sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps))
 
     stage_manifest, step = [], 0
