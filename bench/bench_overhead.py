@@ -1,0 +1,65 @@
+"""Toolkit overhead: validate + render + parse + table, as a fraction of engine time (issue 7, item 1).
+
+For the smoke and the proppant scenes: each toolkit step is timed in-process (median of 5), the engine
+run once per scene (twice for smoke) — the fraction is toolkit time over engine time. `demdeck render`
+as a user types it (a fresh Python process, imports included) is timed separately (median of 5).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+from demdeck.backends import prepare
+from demdeck.runner import runner_for, write_run_dir
+from demdeck.scene import load_scene
+from demdeck.tables import stress_table, write_tables
+
+from .common import ROOT, demdeck, markdown_table, median, timed, write_section
+
+SCENES = {"smoke": (ROOT / "studies/smoke.toml", 2), "proppant_compression": (ROOT / "studies/proppant_compression.toml", 1)}
+REPEATS = 5
+
+
+def measure(path: Path, engine_runs: int, scratch: Path) -> dict:
+    t_validate = median([timed(lambda: load_scene(path)) for _ in range(REPEATS)])
+    loaded = load_scene(path)
+    t_render = median([timed(lambda: write_run_dir(prepare(loaded, "liggghts"), scratch / "r", overwrite=True))
+                       for _ in range(REPEATS)])
+    prepared = prepare(loaded, "liggghts")
+    engine = []
+    for i in range(engine_runs):
+        out = write_run_dir(prepared, scratch / f"run{i}", overwrite=True)
+        res = runner_for("liggghts").run(out, prepared, progress=False)
+        assert res.status == "completed", res.reason
+        engine.append(res.wall_s)
+    t_table = median([timed(lambda: write_tables(out, stress_table(out))) for _ in range(REPEATS)])
+    toolkit = t_validate + t_render + t_table
+    return dict(validate=t_validate, render=t_render, table=t_table, engine=median(engine),
+                fraction=toolkit / median(engine))
+
+
+def main() -> None:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        scratch = Path(tmp)
+        for name, (path, runs) in SCENES.items():
+            m = measure(path, runs, scratch)
+            rows.append([name, f"{m['validate'] * 1e3:.1f}", f"{m['render'] * 1e3:.1f}", f"{m['table'] * 1e3:.1f}",
+                         f"{m['engine']:.2f}", f"{100 * m['fraction']:.2f} %", "under 1 %",
+                         "met" if m["fraction"] < 0.01 else "missed"])
+        cli = median([timed(lambda: demdeck("render", str(ROOT / "studies/proppant_compression.toml"),
+                                            "--out", str(scratch / "cli"), "--overwrite"))
+                      for _ in range(REPEATS)])
+    body = "## Toolkit overhead\n\n" + markdown_table(
+        ["scene", "validate ms", "render+write ms", "parse+table ms", "engine s", "overhead", "aim", ""], rows)
+    body += (f"\n\n`demdeck render studies/proppant_compression.toml` in a fresh process: {cli:.2f} s "
+             f"(aim under 0.3 s: {'met' if cli < 0.3 else 'missed'}; most of it is importing pydantic, "
+             f"trimesh and Jinja2).")
+    write_section("overhead", body, "python -m bench overhead")
+    print(body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
