@@ -36,13 +36,14 @@ def cmd_doctor(args) -> int:
 
 def cmd_estimate(args) -> int:
     from .backends import get
-    from .calibration import load_cost
+    from .calibration import load_model
     from .physics import estimate, stability_problems
     from .scene import load_scene
 
     loaded = load_scene(args.scene, args.overrides)
     get(args.engine)
-    est = estimate(loaded.scene, load_cost(args.engine))
+    model = load_model(args.engine)
+    est = estimate(loaded.scene, model.per_particle_step_s, model.per_step_s)
     problems = stability_problems(loaded.scene)
     data = est.as_dict() | {"engine": args.engine, "problems": problems}
     if args.json:
@@ -58,7 +59,10 @@ def cmd_estimate(args) -> int:
             ("steps", f"{est.steps} ({', '.join(f'{k} {v}' for k, v in est.stage_steps)})"),
             ("particle-steps", f"{est.particle_steps:.4g}"),
             ("predicted wall time", f"{est.predicted_wall_s:.3g} s on 1 core "
-                                    f"({est.cost_per_particle_step_s:.3g} s per particle-step)"),
+                                    f"({est.cost_per_particle_step_s:.3g} s per particle-step + "
+                                    f"{est.cost_per_step_s:.3g} s per step; "
+                                    + (f"fitted to {model.records} measured runs)" if model.records
+                                       else "built-in default until a run is measured)")),
         ]
         width = max(len(k) for k, _ in rows)
         for k, v in rows:

@@ -63,6 +63,7 @@ class Estimate:
     particles: int
     steps: int
     particle_steps: float
+    cost_per_step_s: float
     cost_per_particle_step_s: float
     predicted_wall_s: float
     youngs_modulus_pa: float
@@ -179,7 +180,9 @@ def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
             for s in scene.stages]
 
 
-def estimate(scene: Scene, cost_per_particle_step_s: float = DEFAULT_COST_PER_PARTICLE_STEP_S) -> Estimate:
+def estimate(scene: Scene, cost_per_particle_step_s: float = DEFAULT_COST_PER_PARTICLE_STEP_S,
+             cost_per_step_s: float = 0.0) -> Estimate:
+    """Closed-form numbers of a scene and its predicted wall time on one core (see calibration.py)."""
     dt, tr = timestep(scene)
     th, v = hertz_time(scene)
     st = stage_steps(scene, dt)
@@ -188,8 +191,8 @@ def estimate(scene: Scene, cost_per_particle_step_s: float = DEFAULT_COST_PER_PA
     return Estimate(
         rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
         steps_per_contact=th / dt, particles=n, steps=steps, particle_steps=float(n) * steps,
-        cost_per_particle_step_s=cost_per_particle_step_s,
-        predicted_wall_s=float(n) * steps * cost_per_particle_step_s,
+        cost_per_step_s=cost_per_step_s, cost_per_particle_step_s=cost_per_particle_step_s,
+        predicted_wall_s=steps * (cost_per_step_s + n * cost_per_particle_step_s),
         youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
     )
 

@@ -261,7 +261,7 @@ class LiggghtsRunner:
                         particles=atoms, command=cmd, reason=reason, log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
         res.write(run_dir)
         if status == "completed":
-            record_cost(self.engine, wall, float(atoms) * total, np)
+            record_cost(self.engine, wall, total, atoms, np)
         if status == "interrupted":
             raise KeyboardInterrupt
         return res
