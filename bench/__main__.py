@@ -7,6 +7,8 @@ import sys
 
 BENCHES = {
     "overhead": "bench.bench_overhead",
+    "cost": "bench.bench_cost",
+    "outputs": "bench.bench_outputs",
     "engines": "bench.bench_engines",
     "sweep": "bench.bench_sweep",
     "reliability": "bench.reliability",

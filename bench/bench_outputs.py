@@ -1,0 +1,64 @@
+"""Output cost (issue 7, item 3): what the proppant scene's outputs cost in LIGGGHTS wall time.
+
+Three output settings of the same scene, run side by side (A, B, C, A, B, C, ...), medians of the
+ratios to the bare run: `bare` (the averaged wall forces only: what the stress table needs at minimum),
+`default` (the shipped scene's outputs: averages every 1000 steps, platen VTK and STL every 20000), and
+`every100` (VTK of both platens, the servo STL and particle VTK every 100 steps, as tutorials do).
+The stress table of `default` is checked to be complete (averaged forces at every output step).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+from demdeck.backends import prepare
+from demdeck.runner import runner_for, write_run_dir
+from demdeck.scene import load_scene
+from demdeck.tables import stress_table
+
+from .common import ROOT, markdown_table, median, write_section
+
+PROPPANT = ROOT / "studies/proppant_compression.toml"
+SHORT = ['stages=[{name="fill", steps=100}, {name="load", steps=40000, closure_stress_psi=2000}]']
+SETTINGS = {
+    "bare": ["outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0"],
+    "default": [],
+    "every100": ["outputs.mesh_vtk_every_steps=100", "outputs.wall_stl_every_steps=100",
+                 "outputs.particles_vtk_every_steps=100"],
+}
+REPEATS = 3
+
+
+def main() -> None:
+    times = {k: [] for k in SETTINGS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(REPEATS):
+            for name, extra in SETTINGS.items():
+                prepared = prepare(load_scene(PROPPANT, SHORT + extra), "liggghts")
+                out = write_run_dir(prepared, Path(tmp) / f"{name}{rep}", overwrite=True)
+                res = runner_for("liggghts").run(out, prepared, progress=False)
+                assert res.status == "completed", res.reason
+                times[name].append(res.wall_s)
+                if name == "default" and rep == 0:
+                    table = stress_table(out)
+                    assert table["mean_normal_stress_pa"].notna().groupby(table["wall"]).all().all()
+                    size_default = sum(p.stat().st_size for p in (out / "post").iterdir())
+                if name == "every100" and rep == 0:
+                    size_100 = sum(p.stat().st_size for p in (out / "post").iterdir())
+    rows = []
+    for name in SETTINGS:
+        ratio = median([t / b for t, b in zip(times[name], times["bare"])])
+        rows.append([name, f"{median(times[name]):.2f}", f"{100 * (ratio - 1):+.1f} %"])
+    body = ("## Output cost\n\nProppant scene, 40,100 steps of ~1400 grains, LIGGGHTS on one core; cost = median "
+            "of the paired ratios to the bare run:\n\n" + markdown_table(["outputs", "wall s", "cost"], rows)
+            + f"\n\nAim: the default outputs under 5 % while the full stress table is produced "
+              f"({'met' if median([t / b for t, b in zip(times['default'], times['bare'])]) < 1.05 else 'missed'}). "
+              f"Bytes written: default {size_default / 1e6:.2f} MB, every100 {size_100 / 1e6:.1f} MB.")
+    write_section("outputs", body, "python -m bench outputs")
+    print(body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
