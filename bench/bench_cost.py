@@ -70,8 +70,8 @@ def main() -> None:
     body += ("\n\nWhy it misses: the cost of a particle-step depends on the phase. Grains falling or "
              "pushed loose by the approaching platen have few contacts and cost about 0.1 µs per "
              "particle-step; the jammed, loaded pack costs about 0.25 µs. The model has no phase term, so "
-             "it is right only for runs with the phase mix of the runs it was fitted to (the full proppant "
-             "protocol: within 5 % for repeated runs of the same scene). What would close it: split each "
+             "it is right only for runs with the phase mix of the runs it was fitted to (here the smoke "
+             "and proppant runs, which end jammed and loaded). What would close it: split each "
              "loading stage in the estimate into the approach (gap to jamming / vel_max) and the held load, "
              "record both step counts with each run, and fit a loose and a dense cost per particle-step.")
     write_section("cost", body, "python -m bench cost")

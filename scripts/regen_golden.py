@@ -42,6 +42,19 @@ def render_all(engine: str) -> dict[str, str]:
     return out
 
 
+def render_data(engine: str) -> dict[str, str]:
+    """Data files a deck reads (LAMMPS: particles.data, the seeded insertion), as `<study>.<file>`."""
+    out = {}
+    for study in filter(is_scene, golden_studies()):
+        try:
+            deck = prepare(load_scene(study), engine).deck
+        except UnsupportedFeature:
+            continue
+        out.update({f"{study.stem}.{name}": text for name, text in deck.files.items()
+                    if name.endswith(".data") and isinstance(text, str)})
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--engine", action="append", choices=["liggghts", "lammps"])
@@ -49,7 +62,7 @@ def main() -> int:
     for engine in args.engine or ["liggghts", "lammps"]:
         target = GOLDEN / engine
         target.mkdir(parents=True, exist_ok=True)
-        for name, text in render_all(engine).items():
+        for name, text in {**render_all(engine), **render_data(engine)}.items():
             (target / name).write_text(text)
             print(f"wrote {target / name}")
     return 0

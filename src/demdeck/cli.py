@@ -172,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", type=Path, default=None, help="file for --format parquet")
     p.add_argument("--dt", type=float, default=None, help="time step (s) when no log gives it")
     p.set_defaults(func=cmd_table)
+    from . import cli_study
+    cli_study.add_commands(sub)
     return ap
 
 

@@ -33,6 +33,7 @@ ParseError naming it (and the line, for ASCII).
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +53,7 @@ _TYPES = {
     "vtktypeuint32": "u4", "vtkidtype": "i8",
 }
 _CELL_KINDS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS")
+_VERSION = re.compile(r"# vtk DataFile Version ([0-9]{1,2})\.([0-9]{1,2})", re.ASCII)
 
 
 @dataclass
@@ -237,7 +239,13 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
         head_end = nl + 1
     if not head[0].startswith("# vtk DataFile Version"):
         raise ParseError(path, "not a legacy VTK file (first line is not '# vtk DataFile Version ...')", 1)
-    version = head[0].split()[-1]
+    m = _VERSION.fullmatch(head[0])
+    if m is None:
+        # VTK's reader falls back to the pre-5 cell layout on a version it cannot parse, and then reads
+        # binary cells as garbage (a damaged version line crashed VTK 9 in the fuzz tests): refuse it
+        raise ParseError(path, f"unreadable version line {head[0]!r} (expected e.g. "
+                               f"'# vtk DataFile Version 5.1')", 1)
+    version = f"{m.group(1)}.{m.group(2)}"
     fmt = head[2].upper()
     if fmt not in ("ASCII", "BINARY"):
         raise ParseError(path, f"third line must be ASCII or BINARY, found {head[2]!r}", 3)
