@@ -43,7 +43,8 @@ def main() -> None:
                 times[name].append(res.wall_s)
                 if name == "default" and rep == 0:
                     table = stress_table(out)
-                    assert table["mean_normal_stress_pa"].notna().groupby(table["wall"]).all().all()
+                    later = table[table["step"] > 0]  # averages start after the first interval
+                    assert later["mean_normal_stress_pa"].notna().all()
                     size_default = sum(p.stat().st_size for p in (out / "post").iterdir())
                 if name == "every100" and rep == 0:
                     size_100 = sum(p.stat().st_size for p in (out / "post").iterdir())
