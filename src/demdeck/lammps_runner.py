@@ -1,0 +1,154 @@
+"""`LammpsRunner`: run a rendered LAMMPS deck through the `lammps` module in a child process.
+
+Same contract as `LiggghtsRunner.run`: the deck in the run directory is executed in place, progress is
+shown live (from the thermo rows on the child's stdout, flushed by `thermo_modify flush yes`), a timeout
+kills the whole process group, and `result.json` always says what happened. The child is
+`python -m demdeck.lammps_child RUN_DIR` (see there), started under the venv's mpich `mpiexec -n R` for
+R > 1 ranks, so a crash of the engine ends the child and never the caller. LAMMPS writes `log.lammps`;
+its screen output is kept in `screen.txt`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from .backends import Prepared
+from .calibration import record_cost
+from .errors import EngineNotFound
+from .lammps_child import LOG, STATUS
+from .runner import (SCREEN, _THERMO, RunResult, _killpg, _Progress, _tail, diagnose, loading_axis,
+                     processor_grid, salvage)
+
+__all__ = ["LammpsRunner", "mpiexec", "LOG"]
+
+
+def mpiexec() -> str:
+    """The mpich `mpiexec` of this environment (the MPI that the lammps wheel is linked against)."""
+    here = Path(sys.executable).parent / "mpiexec"
+    if here.exists():
+        return str(here)
+    found = shutil.which("mpiexec.hydra") or shutil.which("mpiexec")
+    if found is None:
+        raise EngineNotFound("mpiexec of the mpich wheel is not installed: run "
+                             f"`{Path(sys.prefix) / 'bin' / 'pip'} install mpich` (needed for --np > 1)")
+    return found
+
+
+def _signal_name(rc: int) -> str:
+    try:
+        return signal.Signals(-rc).name
+    except ValueError:
+        return f"signal {-rc}"
+
+
+class LammpsRunner:
+    engine = "lammps"
+
+    def command(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> list[str]:
+        cmd = [sys.executable, "-m", "demdeck.lammps_child", str(Path(run_dir).resolve()),
+               "--grid", *map(str, grid)]
+        if np > 1:
+            cmd = [mpiexec(), "-n", str(np)] + cmd
+        return cmd
+
+    def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
+            progress: bool | None = None) -> RunResult:
+        run_dir = Path(run_dir)
+        manifest = json.loads((run_dir / "outputs.json").read_text())
+        total = int(manifest.get("total_steps", 0))
+        grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
+        cmd = self.command(run_dir, np, grid)
+        status_file = run_dir / STATUS
+        status_file.unlink(missing_ok=True)
+        prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
+        env = dict(os.environ)
+        env.setdefault("OMP_NUM_THREADS", "1")
+        env["PYTHONUNBUFFERED"] = "1"
+        t0 = time.monotonic()
+        status, reason, atoms = "completed", None, 0
+        write_error: OSError | None = None
+        screen = open(run_dir / SCREEN, "wb")
+        try:
+            proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+        except OSError as exc:
+            screen.close()
+            raise EngineNotFound(f"cannot start the LAMMPS child process ({exc})") from None
+        timer = None
+        timed_out = threading.Event()
+        if timeout_s:
+            def _kill():
+                timed_out.set()
+                _killpg(proc)
+            timer = threading.Timer(timeout_s, _kill)
+            timer.start()
+        try:
+            for line in proc.stdout:
+                if write_error is None:
+                    try:
+                        screen.write(line)
+                    except OSError as exc:  # disk full: keep draining the child, say why at the end
+                        write_error = exc
+                m = _THERMO.match(line)
+                if m:
+                    prog.update(int(m.group(1)))
+                    atoms = int(m.group(2))
+            rc = proc.wait()
+        except KeyboardInterrupt:
+            _killpg(proc)
+            proc.wait()
+            rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
+        finally:
+            if timer:
+                timer.cancel()
+            try:
+                screen.close()
+            except OSError as exc:
+                write_error = write_error or exc
+            prog.close()
+        wall = time.monotonic() - t0
+        child = {}
+        if status_file.exists():
+            try:
+                child = json.loads(status_file.read_text())
+            except ValueError:
+                child = {}
+            status_file.unlink(missing_ok=True)
+        atoms = int(child.get("natoms") or atoms)
+        steps = max(prog.step, int(child.get("step") or 0))
+        text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
+        if timed_out.is_set():
+            status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
+        elif status == "completed":
+            found = diagnose(text)
+            if child.get("status") == "failed":
+                status, reason = "failed", child.get("reason") or found or "LAMMPS reported an error"
+            elif rc != 0 or not child or found:
+                status = "failed"
+                if rc < 0:
+                    reason = f"the LAMMPS child process was killed by {_signal_name(rc)} (an engine crash)"
+                else:
+                    reason = found or (f"the LAMMPS child process exited with code {rc}"
+                                       + ("" if child else " without reporting a result"))
+        if status == "completed" and write_error is not None:
+            status, reason = "failed", f"could not write {SCREEN} ({write_error.strerror or write_error})"
+        res = RunResult(status=status, engine=self.engine, engine_version=child.get("version"),
+                        scene_id=prepared.scene_id, wall_s=round(wall, 3), steps_completed=steps,
+                        total_steps=total, np=np, particles=atoms, command=cmd, reason=reason,
+                        log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
+        if status != "completed":
+            res.salvaged = salvage(run_dir, manifest)   # a cut last row is set aside, the rest is kept
+        res.write(run_dir)
+        if status == "completed":
+            record_cost(self.engine, wall, total, atoms, np)
+        if status == "interrupted":
+            raise KeyboardInterrupt
+        return res
