@@ -11,8 +11,9 @@ setup:
 
 demo: setup
 	$(DEMDECK) doctor
-	$(DEMDECK) estimate studies/proppant_compression.toml
-	$(DEMDECK) run studies/proppant_compression.toml --engine liggghts --out runs/demo --overwrite
+	$(DEMDECK) sweep studies/proppant_sweep.toml --out runs/proppant_sweep --dry-run
+	$(DEMDECK) sweep studies/proppant_sweep.toml --out runs/proppant_sweep
+	$(DEMDECK) report runs/proppant_sweep
 
 test: setup
 	$(VENV)/bin/python -m pytest -n $(JOBS) -q -p no:cacheprovider
