@@ -11,6 +11,8 @@ setup:
 
 demo: setup
 	$(DEMDECK) doctor
+	$(DEMDECK) estimate studies/proppant_compression.toml
+	$(DEMDECK) run studies/proppant_compression.toml --engine liggghts --out runs/proppant_compression --overwrite
 	$(DEMDECK) sweep studies/proppant_sweep.toml --out runs/proppant_sweep --dry-run
 	$(DEMDECK) sweep studies/proppant_sweep.toml --out runs/proppant_sweep
 	$(DEMDECK) report runs/proppant_sweep
