@@ -91,7 +91,10 @@ def test_timestep_too_coarse_for_the_contact_is_refused_naming_the_limit(tmp_pat
     sc = _impact(fraction=1.0, v=20.0)          # a fast impact: fewer than 6 steps per contact at T_R
     with pytest.raises(SceneError, match=r"steps; allowed: at least 6 \(lower rayleigh_fraction to at most"):
         _run(sc, "liggghts", tmp_path)
+    # a loaded dense pack has a tighter limit than a single impact (docs/tradeoff.md: blew up at 0.8 T_R)
     proc = run_cli("estimate", STUDIES / "smoke.toml", "--set", "timestep.rayleigh_fraction=1.0", "--json")
+    assert proc.returncode != 0 and "dense pack" in proc.stdout
+    proc = run_cli("estimate", STUDIES / "smoke.toml", "--set", "timestep.rayleigh_fraction=0.5", "--json")
     assert proc.returncode == 0
 
 

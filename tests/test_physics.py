@@ -87,3 +87,13 @@ def test_particle_count_uses_mass_fractions():
     n3, n4 = 0.3 / v3, 0.7 / v4  # number per unit mass-volume
     mean = (n3 * v3 + n4 * v4) / (n3 + n4)
     assert physics.particle_count(scene) == int(0.35 * vol / mean)
+
+
+def test_dense_loaded_packs_refuse_long_steps():
+    from demdeck.physics import DENSE_PACK_MAX_FRACTION, stability_problems
+
+    ok = load_scene(STUDIES / "smoke.toml", [f"timestep.rayleigh_fraction={DENSE_PACK_MAX_FRACTION}"]).scene
+    assert not stability_problems(ok)
+    bad = load_scene(STUDIES / "smoke.toml", ["timestep.rayleigh_fraction=0.8"]).scene
+    (msg,) = stability_problems(bad)
+    assert "dense pack" in msg and "at most 0.5 T_R" in msg

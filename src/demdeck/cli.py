@@ -17,13 +17,35 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", type=Path, help="scene file (TOML)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene value by its dotted path; VALUE is read as TOML (repeatable)")
+    p.add_argument("--max-output", dest="max_output", type=_byte_count, default=None, metavar="BYTES",
+                   help="refuse scenes whose dumps are estimated above this (e.g. 500M, 20G; 0 = no limit); "
+                        "same as --set outputs.max_output_bytes=BYTES")
+    p.add_argument("--allow-long", dest="allow_long", action="store_true",
+                   help="run a scene estimated to take more than a day (same as --set allow_long_run=true)")
+
+
+def _byte_count(text: str) -> int:
+    units = {"": 1, "K": 10**3, "M": 10**6, "G": 10**9, "T": 10**12}
+    t = text.strip().upper().removesuffix("B")
+    try:
+        value = float(t[:-1] if t[-1:] in units and t[-1:] else t) * units[t[-1:] if t[-1:] in units else ""]
+    except (ValueError, KeyError):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a byte count (e.g. 500M, 20G, 0)") from None
+    if not 0 <= value < 1e16:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a byte count (e.g. 500M, 20G, 0)")
+    return int(value)
 
 
 def _prepare(args):
     from .backends import prepare
     from .scene import load_scene
 
-    return prepare(load_scene(args.scene, args.overrides), args.engine)
+    overrides = list(args.overrides)
+    if getattr(args, "max_output", None) is not None:
+        overrides.append(f"outputs.max_output_bytes={args.max_output}")
+    if getattr(args, "allow_long", False):
+        overrides.append("allow_long_run=true")
+    return prepare(load_scene(args.scene, overrides), args.engine)
 
 
 def cmd_doctor(args) -> int:
@@ -82,7 +104,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .runner import raise_for, runner_for, write_run_dir
+    from .runner import raise_for, record_tables, runner_for, write_run_dir
 
     if args.np < 1:
         raise DemError(f"--np must be at least 1 (got {args.np})")
@@ -97,9 +119,13 @@ def cmd_run(args) -> int:
     try:
         table = stress_table(out)
         write_tables(out, table)
-    except DemError as exc:
+        record_tables(out, table)  # result.json "tables": complete or not, rows, last step
+    except (DemError, OSError) as exc:  # OSError: a full disk while writing the tables
+        record_tables(out, None, str(exc))
+        if isinstance(exc, OSError):
+            exc = DemError(f"cannot write the tables in {out}: {exc.strerror or exc}")
         if result.status == "completed":
-            raise
+            raise exc from None
         print(f"demdeck: no table from the partial outputs: {exc}", file=sys.stderr)
         table = None
     raise_for(result)
@@ -139,6 +165,15 @@ def cmd_table(args) -> int:
     return 0
 
 
+def cmd_positions(args) -> int:
+    from .positions import write_positions
+
+    path = write_positions(args.run_dir, args.output, step=args.step, velocities=not args.at_rest)
+    print(f"wrote {path}: use it as insertion.positions_file to start either engine from this state",
+          file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="demdeck", description=__doc__)
     ap.add_argument("--version", action="version", version=f"demdeck {__version__}")
@@ -172,8 +207,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", type=Path, default=None, help="file for --format parquet")
     p.add_argument("--dt", type=float, default=None, help="time step (s) when no log gives it")
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("positions", help="write a run's particles as a positions CSV (a shared start for "
+                                         "either engine)")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--output", type=Path, required=True, help="CSV file to write")
+    p.add_argument("--step", type=int, default=None, help="dump step to take (default: the last)")
+    p.add_argument("--at-rest", action="store_true", help="drop the velocities: grains start at rest")
+    p.set_defaults(func=cmd_positions)
     from . import cli_study
     cli_study.add_commands(sub)
+    from . import cli_verify
+    cli_verify.add_commands(sub)
     return ap
 
 

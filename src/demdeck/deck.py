@@ -20,7 +20,7 @@ from .errors import RenderError
 #: templates/ at the project root (demdeck is installed in editable mode from its checkout)
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 
-_WORD = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-/*\[\]]*$")
+_WORD = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-/*\[\]]*\Z")  # \Z, not "$": no trailing newline
 
 
 class Word(str):

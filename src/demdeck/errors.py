@@ -12,6 +12,10 @@ class SceneError(DemError):
 
     exit_code = 2
 
+    def __init__(self, message: str):
+        # one line, whatever the scene held: a key or value quoted in the message may carry line breaks
+        super().__init__("".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in str(message)))
+
 
 class UnsupportedFeature(DemError):
     """The chosen backend cannot express something the scene asks for."""

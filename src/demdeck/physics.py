@@ -84,7 +84,8 @@ def particle_material(scene: Scene) -> Material:
     base = proppant(scene.material.proppant)
     m = scene.material
     return Material(
-        base.name, base.youngs_modulus_pa / m.softening, base.poissons_ratio,
+        base.name, (m.youngs_modulus_pa or base.youngs_modulus_pa) / m.softening,
+        base.poissons_ratio if m.poissons_ratio is None else m.poissons_ratio,
         m.density_kg_m3 or base.density_kg_m3,
         m.restitution if m.restitution is not None else base.restitution,
         m.friction if m.friction is not None else base.friction, base.source,
@@ -95,7 +96,8 @@ def wall_material(scene: Scene) -> Material:
     """The platen steel, softened by the same factor so the stiffness ratio to the grains is kept."""
     p = particle_material(scene)
     s = scene.material.softening
-    return Material(PLATEN_STEEL.name, PLATEN_STEEL.youngs_modulus_pa / s, PLATEN_STEEL.poissons_ratio,
+    e = scene.material.wall_youngs_modulus_pa or PLATEN_STEEL.youngs_modulus_pa
+    return Material(PLATEN_STEEL.name, e / s, PLATEN_STEEL.poissons_ratio,
                     PLATEN_STEEL.density_kg_m3, p.restitution, p.friction, PLATEN_STEEL.source)
 
 
@@ -207,6 +209,17 @@ def neighbor_skin(scene: Scene) -> float:
 MIN_STEPS_PER_CONTACT = 6.0
 
 
+#: Longest stable step for packs with many lasting contacts (coordination >= 4): EDEM's guidance is
+#: 0.2-0.4 T_R; demdeck's proppant scene blew up at 0.8 T_R (docs/tradeoff.md).
+DENSE_PACK_MAX_FRACTION = 0.5
+
+
+def _loads_a_pack(scene: Scene) -> bool:
+    """A servo compresses many grains: contacts last and coordination reaches 4 and more."""
+    loaded = any(s.target_stress_pa is not None for s in scene.stages)
+    return loaded and particle_count(scene) > 8
+
+
 def stability_problems(scene: Scene) -> list[str]:
     """Reasons a scene cannot run stably, found from closed forms before any engine starts."""
     problems = []
@@ -214,6 +227,10 @@ def stability_problems(scene: Scene) -> list[str]:
     if dt > tr:
         problems.append(f"timestep.dt_s ({dt:.3g} s) must be at most the Rayleigh time T_R = {tr:.3g} s "
                         f"of the smallest grain (rayleigh_fraction at most 1); beyond it no run is stable")
+    if dt > DENSE_PACK_MAX_FRACTION * tr and _loads_a_pack(scene):
+        problems.append(f"timestep: dt = {dt / tr:.3g} T_R is too long for a loaded, dense pack: allowed at "
+                        f"most {DENSE_PACK_MAX_FRACTION:g} T_R (rayleigh_fraction; the proppant scene blew up "
+                        f"at 0.8 T_R and was 5 % off at 0.4 T_R, docs/tradeoff.md)")
     th, v = hertz_time(scene)
     if th / dt < MIN_STEPS_PER_CONTACT:
         problems.append(f"timestep: dt = {dt:.3g} s resolves a Hertz contact at {v:.3g} m/s "

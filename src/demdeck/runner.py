@@ -103,9 +103,14 @@ class RunResult:
     reason: str | None = None
     log_tail: list[str] = field(default_factory=list)
     demdeck: str = __version__
+    #: engine leftovers handled after the run (LIGGGHTS' restart_forced_*.data: removed, listed here)
+    leftovers: list[dict] = field(default_factory=list)
+    #: damaged last dumps of a run that did not complete, set aside so the tables keep what is intact
+    salvaged: list[dict] = field(default_factory=list)
 
     def write(self, run_dir: Path) -> None:
-        write_json_atomic(run_dir / RESULT, asdict(self))
+        # "complete": the one flag a reader needs (partial tables of a failed run say complete: false)
+        write_json_atomic(run_dir / RESULT, asdict(self) | {"complete": self.status == "completed"})
 
 
 _THERMO = re.compile(rb"^\s*(\d+)\s+(\d+)\s")  # thermo rows: step atoms ...
@@ -119,8 +124,16 @@ def _tail(path: Path, n: int = 20) -> list[str]:
     return lines[-n:]
 
 
+#: what a full disk or a file-size limit prints (libc, VTK's writers, LIGGGHTS/LAMMPS, the shell)
+_DISK_FULL = re.compile(r"No space left on device|ENOSPC|Disk quota exceeded|EDQUOT|File size limit exceeded|"
+                        r"EFBIG|File too large|Ran out of disk space", re.IGNORECASE)
+
+
 def diagnose(text: str) -> str | None:
     """The first reason in engine output that a run did not finish cleanly."""
+    for line in text.splitlines():
+        if _DISK_FULL.search(line):
+            return f"the disk filled up or a file reached its size limit: {line.strip()}"
     for line in text.splitlines():
         s = line.strip()
         if s.startswith("ERROR"):
@@ -132,6 +145,9 @@ def diagnose(text: str) -> str | None:
     for line in text.splitlines():
         if _THERMO.match(line.encode()) and re.search(r"\b(nan|inf)\b", line, re.IGNORECASE):
             return f"a thermo value became NaN or infinite (numerical blow-up): {line.strip()}"
+    for line in text.splitlines():
+        if "PMIX ERROR" in line or "ORTE_ERROR" in line:  # e.g. under a small `ulimit -f`
+            return f"the MPI runtime failed to start: {line.strip()}"
     return None
 
 
@@ -215,6 +231,9 @@ class LiggghtsRunner:
         prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
         t0 = time.monotonic()
         status, reason, atoms = "completed", None, 0
+        forced_before = set(run_dir.glob(FORCED_RESTART))
+        reserve = _reserve_space(run_dir)
+        write_error: OSError | None = None
         screen = open(run_dir / SCREEN, "wb")
         try:
             proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -232,7 +251,11 @@ class LiggghtsRunner:
             timer.start()
         try:
             for line in proc.stdout:
-                screen.write(line)
+                if write_error is None:
+                    try:
+                        screen.write(line)
+                    except OSError as exc:  # disk full: keep draining the engine, say why at the end
+                        write_error = exc
                 m = _THERMO.match(line)
                 if m:
                     prog.update(int(m.group(1)))
@@ -245,8 +268,13 @@ class LiggghtsRunner:
         finally:
             if timer:
                 timer.cancel()
-            screen.close()
+            try:
+                screen.close()
+            except OSError as exc:
+                write_error = write_error or exc
             prog.close()
+            low_space = _free_bytes(run_dir) < LOW_SPACE_BYTES  # measured with the reserve still held
+            _release(reserve)
         wall = time.monotonic() - t0
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
         if timed_out.is_set():
@@ -256,15 +284,173 @@ class LiggghtsRunner:
             if rc != 0 or found:
                 status = "failed"
                 reason = found or f"LIGGGHTS exited with code {rc}"
+        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, total, write_error,
+                                               low_space, forced_before)
         res = RunResult(status=status, engine=self.engine, engine_version=version, scene_id=prepared.scene_id,
                         wall_s=round(wall, 3), steps_completed=prog.step, total_steps=total, np=np,
                         particles=atoms, command=cmd, reason=reason, log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
+        res.leftovers = leftovers
+        if status != "completed":
+            res.salvaged = salvage(run_dir, manifest)
         res.write(run_dir)
         if status == "completed":
             record_cost(self.engine, wall, total, atoms, np)
         if status == "interrupted":
             raise KeyboardInterrupt
         return res
+
+
+# ---------------------------------------------------------------- faults: signals, full disks, partial outputs
+FORCED_RESTART = "restart_forced_*.data"
+RESERVE = ".demdeck-reserve"
+#: held in the run directory while the engine runs and freed before result.json and the tables are
+#: written, so that a disk the engine filled still has room for them
+RESERVE_BYTES = 1 << 20
+LOW_SPACE_BYTES = 64 << 10
+
+
+def _free_bytes(path: Path) -> int:
+    try:
+        return shutil.disk_usage(path).free
+    except OSError:
+        return 1 << 62
+
+
+def _reserve_space(run_dir: Path) -> Path | None:
+    path = run_dir / RESERVE
+    size = min(RESERVE_BYTES, _free_bytes(run_dir) // 4)
+    try:
+        with open(path, "wb") as fh:
+            try:
+                os.posix_fallocate(fh.fileno(), 0, size)
+            except (AttributeError, OSError):
+                fh.write(b"\0" * size)
+        return path
+    except OSError:
+        path.unlink(missing_ok=True)
+        return None
+
+
+def _release(reserve: Path | None) -> None:
+    if reserve is not None:
+        reserve.unlink(missing_ok=True)
+
+
+def _signal_name(rc: int) -> str | None:
+    n = -rc if rc < 0 else rc - 128 if 128 < rc < 160 else None
+    try:
+        return signal.Signals(n).name if n else None
+    except ValueError:
+        return None
+
+
+def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: int, total: int,
+               write_error: OSError | None, low_space: bool, forced_before: set[Path]):
+    """What a plain exit code hides: signals, a run stopped early with exit code 0, a full disk.
+    Returns (status, reason, leftovers)."""
+    where = f" at step {step} of {total}" if total else ""
+    forced = sorted(set(run_dir.glob(FORCED_RESTART)) - forced_before)
+    sig = _signal_name(rc)
+    if status == "failed" and reason == f"LIGGGHTS exited with code {rc}" and sig:
+        if sig == "SIGXFSZ":
+            reason = f"a file reached the file-size limit (RLIMIT_FSIZE, ulimit -f): LIGGGHTS was stopped by SIGXFSZ{where}"
+        else:
+            reason = f"LIGGGHTS was killed by {sig}{where}"
+    if status == "completed" and forced:
+        status, reason = "failed", (f"LIGGGHTS caught SIGTERM/SIGINT and stopped early{where} (it then writes "
+                                    f"{forced[0].name} and exits with code 0)")
+    elif status == "completed" and total and step < total:
+        status, reason = "failed", f"LIGGGHTS exited with code {rc} but stopped early{where}"
+    if write_error is not None:
+        status, reason = "failed", f"cannot write {SCREEN}: {write_error.strerror or write_error} (disk full?)"
+    elif low_space and status in ("completed", "failed"):
+        status = "failed"
+        reason = (f"the disk of the run directory is full ({_free_bytes(run_dir)} bytes free after the run): "
+                  f"outputs may be cut short" + (f"; {reason}" if reason else ""))
+    leftovers = []
+    for f in forced:
+        try:
+            size = f.stat().st_size
+            f.unlink()
+            leftovers.append({"file": f.name, "bytes": size, "action": "removed (demdeck does not restart runs)"})
+        except OSError as exc:
+            leftovers.append({"file": f.name, "action": f"could not remove: {exc.strerror or exc}"})
+    return status, reason, leftovers
+
+
+def salvage(run_dir: Path, manifest: dict) -> list[dict]:
+    """After a run that did not complete: set aside what the kill (or a full disk) cut mid-write, so the
+    tables are built from every intact output (and say, through result.json, that they are incomplete).
+    Nothing is deleted: a cut last row of the averages file goes to post/damaged/<file>.tail, damaged
+    dumps at the end of a series (empty or cut files) are moved to post/damaged/. A damaged dump
+    before an intact one is left in place: that is not what a stopped run leaves, and the table refuses
+    it."""
+    from .errors import ParseError
+    from .parsers import series
+    from .parsers.stl import read_stl
+    from .parsers.vtk import mesh_stress
+
+    run_dir = Path(run_dir)
+    damaged = run_dir / "post" / "damaged"
+    out: list[dict] = []
+    av = manifest.get("averages") or {}
+    apath = run_dir / av["file"] if av.get("file") else None
+    if apath is not None and apath.is_file():
+        data = apath.read_bytes()
+        keep = data.rstrip(b"\0")
+        keep = keep[:keep.rfind(b"\n") + 1]
+        if keep != data:
+            damaged.mkdir(parents=True, exist_ok=True)
+            tail = damaged / f"{apath.name}.tail"
+            write_bytes_atomic(tail, data[len(keep):])
+            write_bytes_atomic(apath, keep)
+            out.append({"file": str(apath.relative_to(run_dir)), "moved_to": str(tail.relative_to(run_dir)),
+                        "reason": "last row cut off (the run was stopped while writing it)"})
+    for w in manifest.get("walls") or []:
+        for key, check in (("vtk_pattern", mesh_stress), ("stl_pattern", read_stl)):
+            if not w.get(key):
+                continue
+            try:
+                items = series(w[key], run_dir)
+            except ParseError:
+                continue
+            for _, last in reversed(items):  # the trailing damaged ones (a full disk leaves many)
+                try:
+                    check(last)
+                    break
+                except ParseError as exc:
+                    damaged.mkdir(parents=True, exist_ok=True)
+                    os.replace(last, damaged / last.name)
+                    out.append({"file": str(last.relative_to(run_dir)),
+                                "moved_to": str((damaged / last.name).relative_to(run_dir)), "reason": str(exc)})
+    return out
+
+
+def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
+    """Note in result.json what the stress tables hold: `tables.complete` is true only for a completed
+    run whose table reaches the last output step the deck asks for (a well-formed but cut averages file
+    cannot say so itself). Returns the note."""
+    run_dir = Path(run_dir)
+    try:
+        result = json.loads((run_dir / RESULT).read_text())
+        manifest = json.loads((run_dir / "outputs.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    every = int(manifest.get("output_every") or 0)
+    total = int(manifest.get("total_steps") or 0)
+    expected = total // every * every if every else total
+    rows = 0 if table is None else len(table)
+    last = None if table is None or not rows else int(table["step"].max())
+    note = {"written": table is not None, "rows": rows, "last_step": last, "expected_last_step": expected,
+            "complete": bool(result.get("status") == "completed" and table is not None and last is not None
+                             and last >= expected),
+            "error": error}
+    result["tables"] = note
+    try:
+        write_json_atomic(run_dir / RESULT, result)
+    except OSError:  # a full disk: result.json keeps what the runner wrote
+        pass
+    return note
 
 
 def _killpg(proc: subprocess.Popen) -> None:

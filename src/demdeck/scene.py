@@ -15,13 +15,13 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool, ValidationError, model_validator
 
 from .errors import SceneError
 
 PSI_PA = 6894.757293168  # 1 psi in Pa (exact definition via lbf and inch)
 
-NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}$")
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}\Z")  # \Z: "$" would let a trailing newline through
 
 
 # ---------------------------------------------------------------- bounded scalar types
@@ -96,6 +96,15 @@ class MaterialSpec(Model):
     restitution: Annotated[float, _bounded(0.05, 1.0, "", lo_open=True)] | None = None
     friction: Annotated[float, _bounded(0.0, 10.0, "")] | None = None
     density_kg_m3: Annotated[float, _bounded(100.0, 30000.0, "kg/m^3")] | None = None
+    #: custom elastic constants overriding the proppant's (verification materials, e.g. Chung & Ooi
+    #: 2011); absent = the proppant's. Not in the scene id while absent.
+    youngs_modulus_pa: Annotated[float | None, _bounded(1e5, 1e12, "Pa"),
+                                 Field(exclude_if=lambda v: v is None)] = None
+    poissons_ratio: Annotated[float | None, _bounded(0.0, 0.5, ""), Field(exclude_if=lambda v: v is None)] = None
+    #: Young's modulus of the platens and planes (default: platen steel); e.g. 1e6 x the grain's makes a
+    #: rigid plane (Y* = E/(1-nu^2) to 1e-6). Not in the scene id while absent.
+    wall_youngs_modulus_pa: Annotated[float | None, _bounded(1e5, 1e20, "Pa"),
+                                      Field(exclude_if=lambda v: v is None)] = None
 
 
 class ParticlesSpec(Model):
@@ -224,7 +233,8 @@ Spin = Annotated[float, _bounded(-1e7, 1e7, "rad/s")]
 class PlacedParticle(Model):
     """One particle placed explicitly (verification cases, or a start shared by both engines)."""
 
-    diameter_m: Diameter
+    #: up to 0.25 m: Chung & Ooi's (2011) test 2 uses spheres of radius 0.1 m
+    diameter_m: Annotated[float, _bounded(1e-6, 0.25, "m")]
     position_m: tuple[Length, Length, Length]
     velocity_m_s: tuple[Speed, Speed, Speed] = (0.0, 0.0, 0.0)
     angular_velocity_rad_s: tuple[Spin, Spin, Spin] = (0.0, 0.0, 0.0)
@@ -294,6 +304,16 @@ class OutputsSpec(Model):
     wall_stl_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
     #: particle VTK snapshots (positions, velocities, radii); 0 = never
     particles_vtk_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: one text trajectory file post/trajectory.txt (`dump custom`: id x y z vx vy vz fx fy fz omegax
+    #: omegay omegaz radius, full precision) every this many steps; 0 = never (then not in the scene id)
+    particles_text_every_steps: Annotated[int, _int_bounded(0, 10**9), Field(exclude_if=lambda v: v == 0)] = 0
+    #: refuse to run a scene whose dumps are estimated (demdeck.budget) above this many bytes; 0 = no
+    #: limit. Not part of the scene id (it changes no physics).
+    max_output_bytes: Annotated[int, _int_bounded(0, 10**15, " bytes")] = 2_000_000_000
+
+
+#: policy fields that change no physics, so not the scene id either
+NOT_IN_ID = {"allow_external_files": True, "allow_long_run": True, "outputs": {"max_output_bytes": True}}
 
 
 class Scene(Model):
@@ -309,6 +329,12 @@ class Scene(Model):
     gravity_m_s2: tuple[Accel, Accel, Accel] = (0.0, 0.0, -9.81)
     stages: list[StageSpec]
     outputs: OutputsSpec = OutputsSpec()
+    #: mesh and positions files may lie outside the scene file's folder tree and the project only if
+    #: this is true (a shared scene must not read what it likes). Not part of the scene id.
+    allow_external_files: StrictBool = False
+    #: run a scene whose predicted wall time is above a day (backends.prepare refuses it otherwise,
+    #: naming the estimate; `--allow-long` on the command line). Not part of the scene id.
+    allow_long_run: StrictBool = False
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -342,7 +368,7 @@ class Scene(Model):
 
     # -- derived, pure
     def canonical_json(self) -> str:
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return json.dumps(self.model_dump(mode="json", exclude=NOT_IN_ID), sort_keys=True, separators=(",", ":"))
 
     def scene_id(self, mesh_checksums: dict[str, str] | None = None) -> str:
         h = hashlib.sha256(self.canonical_json().encode())
@@ -374,7 +400,11 @@ class LoadedScene(BaseModel):
     base_dir: Path
 
     def mesh_path(self, mesh: MeshSpec) -> Path | None:
-        return None if mesh.file is None else (self.base_dir / mesh.file)
+        if mesh.file is None:
+            return None
+        path = self.base_dir / mesh.file
+        check_file_path(f"walls.meshes '{mesh.name}'.file", path, self.base_dir, self.scene.allow_external_files)
+        return path
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -436,10 +466,27 @@ def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
     scene = scene_from_dict(data)
     loaded = LoadedScene(scene=scene, base_dir=base_dir)
     for m in scene.walls.meshes:
-        mp = loaded.mesh_path(m)
+        mp = loaded.mesh_path(m)  # SceneError if it leaves the scene's tree and the project (check_file_path)
         if mp is not None and not mp.is_file():
             raise SceneError(f"walls.meshes '{m.name}'.file: {mp} does not exist")
     return loaded
+
+
+#: the project: demdeck's checkout (studies/, meshes/), where scene files may also take files from
+PROJECT_DIR = Path(__file__).resolve().parents[2]
+
+
+def check_file_path(field: str, path: Path, base_dir: Path, allow_external: bool) -> None:
+    """A file a scene names must lie (after resolving `..` and symbolic links) in the scene file's folder
+    tree or in the project, unless the scene says `allow_external_files = true`."""
+    if allow_external:
+        return
+    real = Path(path).resolve()
+    for root in (Path(base_dir).resolve(), PROJECT_DIR):
+        if real == root or root in real.parents:
+            return
+    raise SceneError(f"{field}: {str(path)!r} lies outside the scene's folder {str(base_dir)!r} and the "
+                     f"project; set allow_external_files = true in the scene to read it")
 
 
 def _expand_positions_file(data: dict, base_dir: Path) -> None:
@@ -455,6 +502,7 @@ def _expand_positions_file(data: dict, base_dir: Path) -> None:
     import pandas as pd
 
     file = base_dir / name
+    check_file_path("insertion.positions_file", file, base_dir, data.get("allow_external_files") is True)
     try:
         df = pd.read_csv(file)
     except FileNotFoundError:

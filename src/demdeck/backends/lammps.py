@@ -306,6 +306,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     skipped = not_written(scene)
     sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps,
                            skipped=[Word(s) for s in skipped]))
+    if out.particles_text_every_steps:
+        sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
     stages = scene.stages
     servo_ctx = None
@@ -337,6 +339,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                     walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
                     stages=stage_manifest, particle_dumps=particle_dumps, not_written=skipped)
+    if out.particles_text_every_steps:
+        manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text, **files}
     return Deck(engine=ENGINE, main="in.deck", files=files, manifest=manifest)
 

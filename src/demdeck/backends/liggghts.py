@@ -31,9 +31,10 @@ def check(scene: Scene) -> list[str]:
     problems = physics.stability_problems(scene)
     e = physics.particle_material(scene).youngs_modulus_pa
     if e < MIN_YOUNGS_PA:
+        base = scene.material.youngs_modulus_pa or physics.proppant(scene.material.proppant).youngs_modulus_pa
         problems.append(f"material.softening leaves Young's modulus at {e:.3g} Pa; LIGGGHTS allows at least "
-                        f"{MIN_YOUNGS_PA:g} Pa (softening at most "
-                        f"{physics.proppant(scene.material.proppant).youngs_modulus_pa / MIN_YOUNGS_PA:.4g})")
+                        f"{MIN_YOUNGS_PA:g} Pa (softening at most {base / MIN_YOUNGS_PA:.4g}"
+                        f"{'' if base >= MIN_YOUNGS_PA else '; material.youngs_modulus_pa is below it'})")
     return problems
 
 
@@ -156,6 +157,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                                                   "fx", "fy", "fz", "omegax", "omegay", "omegaz", "radius")],
                           binary=True))
     sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps))
+    if out.particles_text_every_steps:
+        sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
     stage_manifest, step = [], 0
     servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
@@ -175,6 +178,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     manifest = dict(engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
                     stages=stage_manifest)
+    if out.particles_text_every_steps:
+        manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text}
     files.update({f"meshes/{m.name}.stl": m.stl for m in meshes})
     return Deck(engine=ENGINE, main="in.deck", files=files, manifest=manifest)

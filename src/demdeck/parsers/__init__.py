@@ -103,6 +103,54 @@ def read_text(path: str | os.PathLike) -> str:
         raise ParseError(path, f"cannot read file: {e.strerror or e}") from None
 
 
+#: a number as C's printf writes it (and LIGGGHTS/LAMMPS print nan/inf): ASCII digits only. Python's
+#: float() also takes '1_0' (= 10.0), Unicode digits and 'infinity' with spaces, which no engine writes.
+FLOAT_RE = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf|infinity)",
+                      re.IGNORECASE | re.ASCII)
+INT_RE = re.compile(r"[+-]?[0-9]+", re.ASCII)
+INT64_MAX = 2**63 - 1
+
+
+def strict_float(tok: str) -> float:
+    """``float(tok)`` for the C syntax only; ValueError otherwise."""
+    if FLOAT_RE.fullmatch(tok) is None:
+        raise ValueError(f"not a number: {tok!r}")
+    return float(tok)
+
+
+def strict_int(tok: str) -> int:
+    """An integer in ASCII digits that fits in int64; ValueError otherwise."""
+    if INT_RE.fullmatch(tok) is None:
+        raise ValueError(f"not an integer: {tok!r}")
+    v = int(tok)
+    if not -INT64_MAX - 1 <= v <= INT64_MAX:
+        raise ValueError(f"integer out of range: {tok!r}")
+    return v
+
+
+def is_float(tok: str) -> bool:
+    return FLOAT_RE.fullmatch(tok) is not None
+
+
+#: characters no engine writes into a text output but Python's str.split() takes for whitespace (or that
+#: a crash leaves: NUL): one of them in place of a number's last digit would drop that digit silently
+BAD_TEXT_CHAR = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f\x85\xa0\u1680\u2000-\u200a\u2028\u2029"
+                           "\u202f\u205f\u3000]")
+
+
+def bad_char(text: str) -> tuple[int, str] | None:
+    """(1-based line, character) of the first character of :data:`BAD_TEXT_CHAR` in `text`, or None."""
+    m = BAD_TEXT_CHAR.search(text)
+    return None if m is None else (text.count("\n", 0, m.start()) + 1, m.group())
+
+
+def nul_line(text: str) -> int | None:
+    """1-based line of the first NUL character, or None. Engines never write NUL into text files; a run
+    of NULs is what a crash (or a full disk) leaves where data was never written."""
+    k = text.find("\0")
+    return None if k < 0 else text.count("\n", 0, k) + 1
+
+
 # submodules (after the helpers above, which they import)
 from .avetime import read_avetime  # noqa: E402
 from .log import Log, first_nan, lost_atoms, read_log, read_thermo  # noqa: E402

@@ -7,8 +7,12 @@ with 6 significant digits (``%g``).  Vector mode (``mode vector``: ``# TimeStep 
 blocks) is not supported and raises ParseError.
 
 Checks (ParseError names file and line): every row has the same number of fields as the header (or the
-requested column names), every field is a number, steps strictly increase, the file ends with a
-newline (a cut last row could still parse: ``3.99`` of ``3.99891``).  The engines flush this file after
+requested column names), every field is a number in C syntax (ASCII digits: Python's ``float`` would
+take ``1_0``), steps are int64 and strictly increase, comment lines come only before the rows (or
+repeat the header exactly: a row damaged into a comment would vanish), no NUL bytes (a crash's
+zero-filled tail), and the file ends with a newline (a cut last row could still parse: ``3.99`` of
+``3.99891``).  A file cut exactly after a row is a well-formed shorter file: the run level (expected
+last step, result.json) tells it apart.  The engines flush this file after
 every row, so a run that was killed mid-way still leaves a well-formed file.
 """
 
@@ -21,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import read_text
+from . import bad_char, read_text, strict_float, strict_int
 
 __all__ = ["read_avetime"]
 
@@ -36,6 +40,10 @@ def read_avetime(path: str | os.PathLike, columns: list[str] | None = None) -> p
     text = read_text(path)
     if not text:
         raise ParseError(path, "empty file (the run wrote no average yet)")
+    bad = bad_char(text)
+    if bad is not None:
+        what = "NUL bytes (damaged by a crash or a full disk?)" if bad[1] == "\0" else f"the character {bad[1]!r}"
+        raise ParseError(path, f"{what} in the file, which the engines never write", bad[0])
     if not text.endswith("\n"):
         raise ParseError(path, "file does not end with a newline (truncated last row)", text.count("\n") + 1)
     header: list[str] | None = None
@@ -43,11 +51,17 @@ def read_avetime(path: str | os.PathLike, columns: list[str] | None = None) -> p
     rows: list[list[float]] = []
     lines: list[int] = []
     nvals = len(columns) if columns is not None else None
+    comments: set[str] = set()
     for i, raw in enumerate(text.split("\n")[:-1], start=1):
         s = raw.strip()
         if not s:
             continue
         if s.startswith("#"):
+            if steps and s not in comments:
+                # the engines write comments only as the header, before the rows (and again, the same
+                # lines, when a file is appended to); a row turned into a comment would vanish silently
+                raise ParseError(path, "comment line among the data rows (a damaged row?)", i)
+            comments.add(s)
             toks = s[1:].split()
             if toks and toks[0] == "TimeStep":
                 if len(toks) >= 2 and toks[1] == "Number-of-rows":
@@ -64,11 +78,11 @@ def read_avetime(path: str | os.PathLike, columns: list[str] | None = None) -> p
         if len(toks) != nvals + 1:
             raise ParseError(path, f"row has {len(toks) - 1} values, expected {nvals}", i)
         try:
-            step = int(toks[0])
+            step = strict_int(toks[0])
         except ValueError:
-            raise ParseError(path, f"step {toks[0]!r} is not an integer", i) from None
+            raise ParseError(path, f"step {toks[0]!r} is not an integer (int64)", i) from None
         try:
-            vals = [float(t) for t in toks[1:]]
+            vals = [strict_float(t) for t in toks[1:]]
         except ValueError:
             bad = next(t for t in toks[1:] if not _is_float(t))
             raise ParseError(path, f"value {bad!r} is not a number", i) from None
@@ -90,7 +104,7 @@ def read_avetime(path: str | os.PathLike, columns: list[str] | None = None) -> p
 
 def _is_float(t: str) -> bool:
     try:
-        float(t)
+        strict_float(t)
         return True
     except ValueError:
         return False

@@ -18,6 +18,20 @@ What this reads, and the quirks it handles (all seen in real logs, see ``tests/d
   well-formed row (wrong number of fields, a field that is not a number) is an error, unless it is the
   last line of the file and lacks its newline: that is a truncated log (a killed run), which
   ``read_log(..., allow_truncated=True)`` accepts by dropping that line.
+- A damaged log never loses a row silently (each rule below was found by tests/test_fuzz_parsers.py):
+  numbers are C syntax in ASCII digits (Python's ``float`` takes ``1_0`` and Unicode digits) and rows
+  hold no control characters (``str.split`` takes ``\x1e`` for a space); steps increase within a run
+  and are kept as exact integers; a line inside a block that looks like a damaged row (the header's
+  field count with one field not a number, or text ending in a full row) is an error, and so is a line
+  of numbers outside any block, a ``Step`` header of numbers, a header inside an open block (the
+  engines close every block with ``Loop time of`` or an ERROR first) and a damaged ``Loop time of``
+  line, and rows that span more than the ``for N steps`` of their ``Loop time of`` line.  A block
+  whose rows stop short of those N steps is incomplete (LIGGGHTS stopped by SIGTERM/SIGINT prints the requested N, not the steps it did, and
+  exits with status 0: only this tells; its screen may split a row around the signal message, which
+  is rejoined).  NUL bytes are an error, except a zero-filled tail (what a crash leaves) with
+  ``allow_truncated``, which reads as a cut log.  LAMMPS logs end with ``Total wall time``; without it
+  a LAMMPS log is not ``finished``.  (LIGGGHTS 3.8 prints no such end marker: a LIGGGHTS log cut
+  exactly between two runs cannot tell; the run's result.json can.)
 - ``nan``/``-nan``/``inf`` fields are read as floats (see :func:`first_nan`).
 - Engine and version come from the banner: ``LIGGGHTS (Version LIGGGHTS-PUBLIC 3.8.0, ...)`` gives
   ``("liggghts", "3.8.0")``, ``LAMMPS (22 Jul 2025 - Update 4)`` gives ``("lammps", "22 Jul 2025 -
@@ -44,16 +58,21 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import read_text
+from . import BAD_TEXT_CHAR, INT_RE, is_float, nul_line, read_text, strict_float, strict_int
 
 __all__ = ["Log", "Message", "RunBlock", "TimestepSetting", "LostAtoms", "NanReport",
            "read_log", "read_thermo", "lost_atoms", "first_nan"]
 
 _LIGGGHTS_BANNER = re.compile(r"^LIGGGHTS \(Version (?P<flavour>[^\s,]+) (?P<version>[^\s,)]+)")
 _LAMMPS_BANNER = re.compile(r"^LAMMPS \((?P<version>[^)]*)\)")
-_INT = re.compile(r"^[+-]?\d+$")
 _TIMESTEP_CMD = re.compile(r"^\s*timestep\s+(\S+)\s*(?:#.*)?$")
-_RESET_CMD = re.compile(r"^\s*reset_timestep\s+(\d+)")
+_RESET_CMD = re.compile(r"^\s*reset_timestep\s+(\S+)")
+#: "ERROR: ...", "ERROR on proc 0: ...", "WARNING: ..." (a damaged row starting "ERROR" is not one)
+_MESSAGE = re.compile(r"^(ERROR|WARNING)( on proc [0-9]+)?:")
+_SIGNAL_MSG = re.compile(r"^SIG[A-Z0-9/]+ caught")  # "SIGINT/SIGTERM caught - ...", "SIGUSR1 caught - ..."
+_LOOP = re.compile(r"^Loop time of \S+ on [0-9]+ procs? for ([0-9]+) steps with [0-9]+ atoms", re.ASCII)
+#: echoed commands that matter to the log's meaning (also inside a thermo block that was never closed)
+_COMMAND = re.compile(r"^(timestep|reset_timestep|thermo_style|Total wall time)\b")
 _THERMO_STYLE_CMD = re.compile(r"^\s*thermo_style\s+(\S+)(.*)$")
 _LOST = re.compile(r"Lost atoms: original (\d+) current (\d+)")
 
@@ -103,6 +122,7 @@ class Log:
     warnings: tuple[Message, ...]
     truncated: bool               # the last line lacked its newline and was dropped
     row_lines: tuple[int, ...] = field(repr=False, default=())  # line of each thermo row
+    ended: bool = False           # a "Total wall time" line (LAMMPS prints it at the end; LIGGGHTS 3.8 not)
 
     @property
     def dt_s(self) -> float | None:
@@ -112,18 +132,15 @@ class Log:
 
     @property
     def finished(self) -> bool:
-        """True when the log has a banner, no ERROR, and every thermo block ended with ``Loop time``."""
+        """True when the log has a banner, no ERROR, every thermo block ended with a ``Loop time`` line
+        its rows span, and (LAMMPS) the log ends with ``Total wall time``."""
         return (self.engine is not None and not self.errors and not self.truncated
-                and all(r.complete for r in self.runs))
+                and all(r.complete for r in self.runs) and (self.ended or self.engine != "lammps"))
 
     @property
     def empty(self) -> bool:
         """True for a zero-length log (LIGGGHTS aborted before flushing it)."""
         return self.engine is None and not self.runs and not self.errors
-
-
-def _float(tok: str) -> float:
-    return float(tok)  # accepts nan, -nan, inf, -inf
 
 
 def _dedupe(names: list[str]) -> list[str]:
@@ -147,11 +164,25 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
     """
     path = Path(path)
     text = read_text(path)
+    zero_tail = False
+    nul = nul_line(text)
+    if nul is not None:
+        k = text.index("\0")
+        if allow_truncated and not text[k:].strip("\0"):
+            text, zero_tail = text[:k], True  # a zero-filled tail (crash, full disk): a cut log
+        else:
+            raise ParseError(path, "NUL bytes in a text log (damaged by a crash or a full disk?)", nul)
     lines = text.split("\n")
-    ends_with_newline = text.endswith("\n") or text == ""
-    if ends_with_newline:
+    ends_with_newline = (text.endswith("\n") or text == "") and not zero_tail
+    if text.endswith("\n") or text == "":
         lines = lines[:-1]  # the empty string after the final newline
     last_index = len(lines) - 1
+    for i in range(1, last_index):
+        # LIGGGHTS' signal handlers print a line of their own, which may fall inside a thermo row of an
+        # unbuffered screen capture ("  25000  132  3.199973" / the message / "6e-06  0.434"): rejoin it
+        if (_SIGNAL_MSG.match(lines[i]) and lines[i - 1][-1:].strip()
+                and INT_RE.fullmatch((lines[i - 1].split() or [""])[0])):
+            lines[i - 1], lines[i + 1] = lines[i - 1] + lines[i + 1], ""
 
     engine = version = None
     errors: list[Message] = []
@@ -160,7 +191,8 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
     runs: list[RunBlock] = []
     frames: list[pd.DataFrame] = []
     row_lines: list[int] = []
-    truncated = False
+    truncated = zero_tail
+    ended = False
 
     current_step = 0
     style_keywords: list[str] | None = None
@@ -175,16 +207,27 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
         cols = block["columns"]
         arr = np.array(rows, dtype=float).reshape(len(rows), len(cols))
         df = pd.DataFrame(arr, columns=cols)
-        df["step"] = df["step"].astype(np.int64)
+        df["step"] = np.array(block["steps"], dtype=np.int64)  # exact: not via float
         df.insert(0, "run", len(runs))
         df = df[["run", "step"] + [c for c in cols if c != "step"]]
         frames.append(df)
-        steps = df["step"]
+        steps = block["steps"]
         runs.append(RunBlock(index=len(runs), line=block["line"], header=tuple(block["header"]),
                              columns=tuple(cols), n_rows=len(rows),
-                             first_step=int(steps.iloc[0]) if len(rows) else None,
-                             last_step=int(steps.iloc[-1]) if len(rows) else None, complete=complete))
+                             first_step=steps[0] if rows else None,
+                             last_step=steps[-1] if rows else None, complete=complete))
         in_block = False
+
+    def cut_or_fail(lineno: int, msg: str, is_partial: bool) -> None:
+        """A damaged line: an error, unless it is the cut last line of a truncated log."""
+        nonlocal truncated
+        if is_partial:
+            if not allow_truncated:
+                raise ParseError(path, "log ends in the middle of a thermo row (truncated; "
+                                       "allow_truncated=True reads what is complete)", lineno)
+            truncated = True
+            return
+        raise ParseError(path, msg, lineno)
 
     for i, raw in enumerate(lines):
         lineno = i + 1
@@ -202,52 +245,85 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
                 engine, version = "lammps", m.group("version").strip()
                 continue
 
-        if stripped.startswith("ERROR"):
+        message = _MESSAGE.match(stripped)
+        if in_block and message and _ends_in_row(stripped.split(), len(block["columns"])):
+            cut_or_fail(lineno, "a thermo row run into a message line (a lost line break)", is_partial)
+            continue
+        if message and stripped.startswith("ERROR"):
             errors.append(Message(lineno, stripped))
             if in_block:
                 close_block(False)
             continue
-        if stripped.startswith("WARNING"):
+        if message:
             warnings.append(Message(lineno, stripped))
             continue
+        toks = stripped.split()
 
         if in_block:
             if stripped.startswith("Loop time of"):
-                close_block(True)
+                m = _LOOP.match(stripped)
+                if m is None:
+                    cut_or_fail(lineno, "damaged 'Loop time of' line (expected 'Loop time of T on P procs "
+                                        "for N steps with A atoms')", is_partial)
+                    continue
+                steps = block["steps"]
+                # the engines print the first and the last step of every run; rows that stop short of
+                # "for N steps" are a run stopped early (LIGGGHTS on SIGTERM/SIGINT writes
+                # restart_forced_*.data, prints the requested N anyway and exits 0) or a lost last row;
+                # rows that span more than N steps hold a damaged step
+                n_steps = int(m.group(1))
+                if steps and steps[-1] - steps[0] > n_steps:
+                    raise ParseError(path, f"thermo rows span steps {steps[0]} to {steps[-1]}, more than the "
+                                           f"{n_steps} steps of the run (a damaged step?)", lineno)
+                close_block(not steps or steps[-1] - steps[0] == n_steps)
                 continue
-            toks = stripped.split()
-            if not toks or not _INT.match(toks[0]):
-                continue  # INFO:, insertion:, " - a total of ...", blank lines
-            ncols = len(block["columns"])
-            bad = None
-            if len(toks) != ncols:
-                bad = f"thermo row has {len(toks)} fields, the header above (line {block['line']}) has {ncols}"
-            else:
-                try:
-                    values = [_float(t) for t in toks]
-                except ValueError:
-                    bad = "thermo row has a field that is not a number"
-            if bad is not None:
+            if toks and toks[0] == "Step":
+                # the engines end every block with "Loop time of" (or an ERROR) before the next header
+                cut_or_fail(lineno, f"a thermo header inside the block that starts on line {block['line']} "
+                                    f"(a damaged row or 'Loop time of' line?)", is_partial)
+                continue
+            elif toks and INT_RE.fullmatch(toks[0]):
+                ncols = len(block["columns"])
+                bad = None
+                if BAD_TEXT_CHAR.search(line):
+                    bad = "a control character in a thermo row"
+                elif len(toks) != ncols:
+                    bad = f"thermo row has {len(toks)} fields, the header above (line {block['line']}) has {ncols}"
+                else:
+                    try:
+                        values = [strict_float(t) for t in toks]
+                        step = strict_int(toks[0])
+                    except ValueError:
+                        bad = "thermo row has a field that is not a number"
+                if bad is None and block["steps"] and step <= block["steps"][-1]:
+                    bad = (f"thermo step {step} does not follow step {block['steps'][-1]} "
+                           f"(steps increase within a run)")
+                if bad is not None:
+                    cut_or_fail(lineno, bad, is_partial)
+                    continue
                 if is_partial:
+                    # complete-looking, but the last field may have been cut: never trust it
                     if not allow_truncated:
-                        raise ParseError(path, "log ends in the middle of a thermo row (truncated; "
-                                               "allow_truncated=True reads what is complete)", lineno)
+                        raise ParseError(path, "log ends without a newline in the middle of a thermo block "
+                                               "(truncated; allow_truncated=True drops that line)", lineno)
                     truncated = True
                     continue
-                raise ParseError(path, bad, lineno)
-            if is_partial:
-                # complete-looking, but the last field may have been cut: never trust it
-                if not allow_truncated:
-                    raise ParseError(path, "log ends without a newline in the middle of a thermo block "
-                                           "(truncated; allow_truncated=True drops that line)", lineno)
-                truncated = True
+                block["rows"].append(values)
+                block["steps"].append(step)
+                row_lines.append(lineno)
+                current_step = step
                 continue
-            block["rows"].append(values)
-            row_lines.append(lineno)
-            current_step = int(toks[0])
-            continue
+            elif _damaged_row(toks, len(block["columns"])):
+                cut_or_fail(lineno, "a line inside a thermo block looks like a damaged thermo row "
+                                    "(a field that is not a number, or a row run into other text)", is_partial)
+                continue
+            elif not _COMMAND.match(stripped):
+                continue  # INFO:, insertion:, " - a total of ...", blank lines
 
-        # ---- outside a thermo block: echoed commands and headers
+        # ---- echoed commands and headers (outside a thermo block, or after one that was cut short)
+        if stripped.startswith("Total wall time"):
+            ended = True
+            continue
         if style_pending is not None:
             style_pending += " " + stripped.rstrip("&")
             if not stripped.endswith("&"):
@@ -265,7 +341,7 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
         m = _TIMESTEP_CMD.match(line)
         if m:
             try:
-                dt = float(m.group(1))
+                dt = strict_float(m.group(1))
             except ValueError:
                 continue  # "timestep ${dt}": LAMMPS echoes the substituted line next
             if not math.isfinite(dt) or dt <= 0:
@@ -274,11 +350,16 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
             continue
         m = _RESET_CMD.match(line)
         if m:
-            current_step = int(m.group(1))
+            try:
+                current_step = strict_int(m.group(1))
+            except ValueError:
+                raise ParseError(path, f"reset_timestep {m.group(1)} is not a step number", lineno) from None
             continue
-        toks = stripped.split()
         if toks and toks[0] == "Step":
             header = toks
+            if len(toks) > 1 and all(is_float(t) for t in toks[1:]):
+                cut_or_fail(lineno, "a thermo header of numbers (a row whose step was damaged?)", is_partial)
+                continue
             if style_keywords is not None and len(style_keywords) == len(header):
                 cols = list(style_keywords)
             else:
@@ -292,7 +373,11 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
             if "run" in cols:
                 cols = [("run.thermo" if c == "run" else c) for c in cols]
             in_block = True
-            block = dict(line=lineno, header=header, columns=cols, rows=[])
+            block = dict(line=lineno, header=header, columns=cols, rows=[], steps=[])
+            continue
+        if len(toks) >= 2 and INT_RE.fullmatch(toks[0]) and all(is_float(t) for t in toks):
+            cut_or_fail(lineno, "a line of numbers outside any thermo block (a damaged 'Step' header "
+                                "line above?)", is_partial)
             continue
 
     if in_block:
@@ -305,7 +390,26 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
               else pd.DataFrame({"run": pd.Series(dtype=np.int64), "step": pd.Series(dtype=np.int64)}))
     return Log(path=path, engine=engine, version=version, thermo=thermo, runs=tuple(runs),
                timesteps=tuple(timesteps), errors=tuple(errors), warnings=tuple(warnings),
-               truncated=truncated, row_lines=tuple(row_lines))
+               truncated=truncated, row_lines=tuple(row_lines), ended=ended)
+
+
+def _damaged_row(toks: list[str], ncols: int) -> bool:
+    """A line inside a thermo block that is not a row but looks like one that was damaged: as many
+    fields as the header with all but one of them numbers, or text that ends in a full row (a line
+    break lost between a message and the row after it)."""
+    if not toks:
+        return False
+    message = toks[0].endswith(":") or toks[0] == "-"  # "INFO:", "insertion:", " - a total of ..."
+    if not message and len(toks) == ncols and sum(is_float(t) for t in toks) >= ncols - 1 and ncols >= 2:
+        return True
+    return _ends_in_row(toks, ncols)
+
+
+def _ends_in_row(toks: list[str], ncols: int) -> bool:
+    """Text that ends in a whole thermo row: `ncols` numbers, the first an integer."""
+    tail = toks[-ncols:]
+    return (len(toks) > ncols and ncols >= 2 and INT_RE.fullmatch(tail[0]) is not None
+            and all(is_float(t) for t in tail))
 
 
 def _style_keywords(body: str) -> list[str] | None:

@@ -11,6 +11,7 @@ Wall position = centroid of the mesh's distinct vertices; along an axis, its pro
 
 from __future__ import annotations
 
+import logging
 import os
 import struct
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import read_text, series, step_from_name
+from . import bad_char, read_text, series, step_from_name, strict_float
 
 __all__ = ["StlWall", "read_stl", "wall_position", "wall_position_series", "validate_stl", "unit_axis"]
 
@@ -28,6 +29,10 @@ __all__ = ["StlWall", "read_stl", "wall_position", "wall_position_series", "vali
 def _check_ascii(path: Path, text: str) -> np.ndarray:
     """Triangles (n, 3, 3) of an ASCII STL, checking its structure line by line."""
     lines = text.split("\n")
+    bad = bad_char(text)
+    if bad is not None:
+        what = "NUL bytes (damaged by a crash or a full disk?)" if bad[1] == "\0" else f"the character {bad[1]!r}"
+        raise ParseError(path, f"{what} in an ASCII STL", bad[0])
     if not text.endswith("\n"):
         raise ParseError(path, "file does not end with a newline (truncated)", len(lines))
     tris: list[list[list[float]]] = []
@@ -83,7 +88,7 @@ def _check_ascii(path: Path, text: str) -> np.ndarray:
 
 def _numbers(path: Path, toks: list[str], line: int) -> list[float]:
     try:
-        vals = [float(t) for t in toks]
+        vals = [strict_float(t) for t in toks]
     except ValueError:
         raise ParseError(path, f"not a number in {' '.join(toks)!r}", line) from None
     if not all(np.isfinite(vals)):
@@ -144,10 +149,15 @@ def read_stl(path: str | os.PathLike) -> StlWall:
 
     path = Path(path)
     tris = validate_stl(path)
+    quiet = logging.getLogger("trimesh")
+    level = quiet.level
+    quiet.setLevel(logging.CRITICAL)  # trimesh logs a traceback before it raises on a damaged file
     try:
         mesh = trimesh.load(path, file_type="stl", process=False, force="mesh")
     except Exception as e:  # trimesh raises various types on bad input
         raise ParseError(path, f"trimesh could not read the file: {e}") from None
+    finally:
+        quiet.setLevel(level)
     got = np.asarray(mesh.triangles, dtype=np.float64)
     if got.shape != tris.shape or not np.allclose(got, tris, rtol=1e-12, atol=0):
         raise ParseError(path, f"trimesh read {len(got)} facets that differ from the file's {len(tris)}")

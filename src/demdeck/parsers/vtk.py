@@ -28,10 +28,18 @@ Reading: pyvista reads the file; before that, this module walks the file's own s
 sizes, byte lengths, token counts) and afterwards checks that what pyvista returned matches it, because
 VTK's legacy reader silently returns short or cut values from a truncated file.  A damaged file raises
 ParseError naming it (and the line, for ASCII).
+
+Strictness the fuzz tests (tests/test_fuzz_parsers.py) showed is needed: the version line must read
+``# vtk DataFile Version M.m`` (on one it cannot parse, VTK 9 falls back to the old cell layout and
+crashed the process on binary cells); every binary blob ends with its newline (else a wrong declared
+size shifts the arrays after it); ASCII numbers use C syntax only (numpy, like Python, takes ``1_0``);
+and a mesh dump holds only triangles and only the arrays LIGGGHTS writes (:data:`MESH_ARRAYS`): a
+damaged name would drop an array silently (areas then come from the points, force components vanish).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from dataclasses import dataclass
@@ -41,7 +49,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import series, step_from_name
+from . import bad_char, series, step_from_name
 
 __all__ = ["MeshStress", "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk",
            "vtk_kind", "validate_legacy_vtk", "LegacyVtk"]
@@ -53,6 +61,12 @@ _TYPES = {
     "vtktypeuint32": "u4", "vtkidtype": "i8",
 }
 _CELL_KINDS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS")
+#: anything but the characters of C numbers (and nan/inf), in a run of ASCII tokens
+_NOT_NUMBER_CHAR = re.compile(r"[^0-9eE+\-. naifNAIF]")
+#: the cell (or, with `output interpolate`, point) arrays `dump mesh/gran/VTK` writes in LIGGGHTS 3.8,
+#: for `stress id wear vel stresscomponents owner area aedges acorners nneighs` (checked by a run)
+MESH_ARRAYS = frozenset({"normal_stress_average", "shear_stress_average", "stress", "meshid", "wear", "owner",
+                         "area", "active_edges", "active_corners", "nneighs", "v"})
 _VERSION = re.compile(r"# vtk DataFile Version ([0-9]{1,2})\.([0-9]{1,2})", re.ASCII)
 
 
@@ -131,18 +145,19 @@ class _Ascii:
             self.i = len(self.toks)
             self.fail(f"{what}: {n} values declared, the file ends after {left} (truncated)")
         chunk = self.toks[self.i:self.i + n]
+        bad = _NOT_NUMBER_CHAR.search(" ".join(chunk))
         try:
+            if bad is not None:  # numpy (like Python) would take '1_0' as 10, and Unicode digits
+                raise ValueError(bad.group())
             arr = np.array(chunk, dtype=np.float64)
         except ValueError:
             for k, t in enumerate(chunk):
-                try:
-                    float(t)
-                except ValueError:
+                if _NOT_NUMBER_CHAR.search(t) or not _is_number(t):
                     self.i += k
                     self.fail(f"{what}: {t!r} is not a number")
             raise
         if dtype[0] in "iu":
-            if not np.all(arr == np.round(arr)):
+            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
                 self.fail(f"{what}: non-integer value in an integer array")
         self.i += n
         return arr
@@ -200,13 +215,33 @@ class _Binary:
         if self.pos + size > len(self.data):
             self.fail(f"{what}: {n} values ({size} bytes) declared, only {len(self.data) - self.pos} bytes "
                       f"left (truncated)")
-        arr = np.frombuffer(self.data, dtype=">" + dtype, count=n, offset=self.pos).astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling NaN in the bytes is still just a NaN
+            arr = np.frombuffer(self.data, dtype=">" + dtype, count=n, offset=self.pos).astype(np.float64)
         self.pos += size
-        if n and self.pos < len(self.data) and self.data[self.pos:self.pos + 1] == b"\n":
+        if self.pos < len(self.data) and self.data[self.pos:self.pos + 1] == b"\n":
             self.pos += 1
         elif n and self.pos >= len(self.data):
             self.fail(f"{what}: file ends right after the data, without its newline (truncated)")
+        elif n:
+            # VTK ends every blob with a newline: without it the declared size does not match the bytes
+            self.fail(f"{what}: no newline after the {size} bytes of data (wrong size or damaged file)")
         return arr
+
+
+def _is_number(t: str) -> bool:
+    try:
+        float(t)
+        return True
+    except ValueError:
+        return False
+
+
+def _indices(stream, arr: np.ndarray, what: str) -> np.ndarray:
+    """Cell offsets or point indices as int64: finite whole numbers in range (a damaged type may have made
+    them floats)."""
+    if len(arr) and (not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > 2**62) or np.any(arr != np.round(arr))):
+        stream.fail(f"{what}: values that are not cell or point indices")
+    return arr.astype(np.int64)
 
 
 def _dtype(stream, name: str) -> str:
@@ -237,6 +272,9 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
                              len(head) + 1)
         head.append(data[head_end:nl].decode("ascii", errors="replace").strip())
         head_end = nl + 1
+        bad = bad_char(head[-1])
+        if bad is not None:
+            raise ParseError(path, f"the character {bad[1]!r} in the header", len(head))
     if not head[0].startswith("# vtk DataFile Version"):
         raise ParseError(path, "not a legacy VTK file (first line is not '# vtk DataFile Version ...')", 1)
     m = _VERSION.fullmatch(head[0])
@@ -263,7 +301,11 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
     if binary:
         s = _Binary(path, data, head_end)
     else:
-        s = _Ascii(path, data[head_end:].decode("ascii", errors="replace"), 5)
+        body = data[head_end:].decode("ascii", errors="replace")
+        bad = bad_char(body)
+        if bad is not None:  # VTK (C isspace) and Python would read "0.52" damaged to "0.5\x0c" as 0.5
+            raise ParseError(path, f"the character {bad[1]!r} in an ASCII VTK file", bad[0] + 4)
+        s = _Ascii(path, body, 5)
     new_cells = not version.startswith(("1.", "2.", "3.", "4."))
 
     points = None
@@ -274,6 +316,7 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
     target: dict[str, np.ndarray] | None = None
     target_n = 0
     n_cells_total = 0
+    seen_data: set[str] = set()
 
     def skip_metadata():
         # VTK >= 8 may write "METADATA" blocks; LIGGGHTS 3.8 does not.  Refuse them rather than guess.
@@ -295,10 +338,11 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
             if new_cells:
                 if s.word("OFFSETS").upper() != "OFFSETS":
                     s.fail(f"{kw}: expected OFFSETS")
-                offsets = s.values(a, _dtype(s, s.word("offsets type")), f"{kw} OFFSETS").astype(np.int64)
+                offsets = _indices(s, s.values(a, _dtype(s, s.word("offsets type")), f"{kw} OFFSETS"), "OFFSETS")
                 if s.word("CONNECTIVITY").upper() != "CONNECTIVITY":
                     s.fail(f"{kw}: expected CONNECTIVITY")
-                conn = s.values(b, _dtype(s, s.word("connectivity type")), f"{kw} CONNECTIVITY").astype(np.int64)
+                conn = _indices(s, s.values(b, _dtype(s, s.word("connectivity type")), f"{kw} CONNECTIVITY"),
+                                "CONNECTIVITY")
                 if a == 0 or offsets[0] != 0 or np.any(np.diff(offsets) < 0) or offsets[-1] != b:
                     s.fail(f"{kw}: OFFSETS do not describe the {b} CONNECTIVITY entries")
             else:
@@ -319,6 +363,9 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
             cells[kw] = (offsets, conn)
             n_cells_total += len(offsets) - 1
         elif kw in ("CELL_DATA", "POINT_DATA"):
+            if kw in seen_data:
+                s.fail(f"second {kw} section")
+            seen_data.add(kw)
             n = s.integer(f"{kw} count")
             if kw == "CELL_DATA":
                 if n != n_cells_total:
@@ -377,13 +424,20 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
 def _pyvista_read(path: Path):
     import pyvista as pv
 
-    with pv.vtk_verbosity("off"), pv.VtkErrorCatcher(send_to_logging=False) as catcher:
-        try:
-            mesh = pv.read(path)
-        except Exception as e:  # VTK/pyvista raise various types on bad files
-            raise ParseError(path, f"pyvista could not read the file: {e}") from None
+    muted = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)  # pyvista logs VTK's pipeline errors too; they become the ParseError
+    try:
+        with pv.vtk_verbosity("off"), pv.VtkErrorCatcher(send_to_logging=False) as catcher:
+            try:
+                mesh = pv.read(path)
+            except Exception as e:  # VTK/pyvista raise various types on bad files
+                raise ParseError(path, f"pyvista could not read the file: {e}") from None
+    finally:
+        logging.disable(muted)
     if catcher.error_events:
-        raise ParseError(path, f"VTK reader error: {catcher.error_events[0].message.strip()}")
+        ev = catcher.error_events[0]
+        text = str(getattr(ev, "alert", None) or getattr(ev, "message", None) or ev).strip()
+        raise ParseError(path, f"VTK reader error: {text}")
     return mesh
 
 
@@ -448,6 +502,15 @@ def read_mesh_vtk(path: str | os.PathLike):
     offsets = ref.cells["POLYGONS"][0]
     if np.any(np.diff(offsets) != 3):
         raise ParseError(path, "mesh dump holds a polygon that is not a triangle")
+    others = sorted(set(ref.cells) - {"POLYGONS"})
+    if others:
+        raise ParseError(path, f"mesh dump holds {others[0]} cells besides its triangles")
+    unknown = sorted((set(ref.cell_data) | set(ref.point_data)) - MESH_ARRAYS)
+    if unknown:
+        # a damaged name ('areU') would otherwise drop the array silently (areas then come from the
+        # points, stress components go missing)
+        raise ParseError(path, f"array {unknown[0]!r} is not one that LIGGGHTS mesh dumps write "
+                               f"({', '.join(sorted(MESH_ARRAYS))})")
     for name in ("normal_stress_average", "shear_stress_average"):
         if name not in ref.cell_data:
             raise ParseError(path, f"no cell array {name!r}: dump the mesh with the 'stress' keyword")
@@ -478,7 +541,8 @@ class MeshStress:
 def triangle_areas(points: np.ndarray, conn: np.ndarray) -> np.ndarray:
     """Areas of triangles given as a flat connectivity list (3 indices per triangle), in float64."""
     p = np.asarray(points, dtype=np.float64)[np.asarray(conn).reshape(-1, 3)]
-    return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):  # non-finite points: a non-finite area, refused after
+        return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
 
 
 def mesh_stress(path: str | os.PathLike) -> MeshStress:
@@ -499,13 +563,13 @@ def mesh_stress(path: str | os.PathLike) -> MeshStress:
     sn = np.asarray(cd["normal_stress_average"], dtype=np.float64)
     st = np.asarray(cd["shear_stress_average"], dtype=np.float64)
     force = None
-    if "stress" in cd:
-        vec = np.asarray(cd["stress"], dtype=np.float64).reshape(-1, 3)
-        force = tuple(float(v) for v in (vec * area[:, None]).sum(axis=0))
+    with np.errstate(over="ignore", invalid="ignore"):  # what the file holds, even 1e308 x an area
+        if "stress" in cd:
+            vec = np.asarray(cd["stress"], dtype=np.float64).reshape(-1, 3)
+            force = tuple(float(v) for v in (vec * area[:, None]).sum(axis=0))
+        normal, shear = float((sn * area).sum() / total), float((st * area).sum() / total)
     return MeshStress(path=path, step=step_from_name(path), n_cells=int(mesh.n_cells), area_m2=total,
-                      normal_stress_pa=float((sn * area).sum() / total),
-                      shear_stress_pa=float((st * area).sum() / total),
-                      area_from_file=from_file, force_n=force)
+                      normal_stress_pa=normal, shear_stress_pa=shear, area_from_file=from_file, force_n=force)
 
 
 def mesh_stress_series(files: str | list[tuple[int, Path]], base: str | os.PathLike = ".") -> pd.DataFrame:
