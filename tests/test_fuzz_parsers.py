@@ -299,9 +299,10 @@ def sem_mesh(ref: Ref, edits=None) -> tuple:
         raise Refuse("mesh area not positive")
     sn, st_ = a["cell:normal_stress_average"], a["cell:shear_stress_average"]
     force = None
-    if "cell:stress" in a:
-        force = tuple(float(v) for v in (a["cell:stress"].reshape(-1, 3) * area[:, None]).sum(axis=0))
-    return (len(conn), total, float((sn * area).sum() / total), float((st_ * area).sum() / total), force)
+    with np.errstate(over="ignore", invalid="ignore"):
+        if "cell:stress" in a:
+            force = tuple(float(v) for v in (a["cell:stress"].reshape(-1, 3) * area[:, None]).sum(axis=0))
+        return (len(conn), total, float((sn * area).sum() / total), float((st_ * area).sum() / total), force)
 
 
 def got_mesh(path: Path) -> tuple:

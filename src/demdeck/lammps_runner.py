@@ -14,18 +14,15 @@ import json
 import os
 import shutil
 import signal
-import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 from .backends import Prepared
 from .calibration import record_cost
 from .errors import EngineNotFound
 from .lammps_child import LOG, STATUS
-from .runner import (SCREEN, _THERMO, RunResult, _killpg, _Progress, _tail, diagnose, loading_axis,
-                     processor_grid, salvage)
+from .runner import (SCREEN, RunResult, _Progress, _tail, diagnose, loading_axis, processor_grid, salvage,
+                     stream)
 
 __all__ = ["LammpsRunner", "mpiexec", "LOG"]
 
@@ -72,49 +69,9 @@ class LammpsRunner:
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", "1")
         env["PYTHONUNBUFFERED"] = "1"
-        t0 = time.monotonic()
-        status, reason, atoms = "completed", None, 0
-        write_error: OSError | None = None
-        screen = open(run_dir / SCREEN, "wb")
-        try:
-            proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True, env=env)
-        except OSError as exc:
-            screen.close()
-            raise EngineNotFound(f"cannot start the LAMMPS child process ({exc})") from None
-        timer = None
-        timed_out = threading.Event()
-        if timeout_s:
-            def _kill():
-                timed_out.set()
-                _killpg(proc)
-            timer = threading.Timer(timeout_s, _kill)
-            timer.start()
-        try:
-            for line in proc.stdout:
-                if write_error is None:
-                    try:
-                        screen.write(line)
-                    except OSError as exc:  # disk full: keep draining the child, say why at the end
-                        write_error = exc
-                m = _THERMO.match(line)
-                if m:
-                    prog.update(int(m.group(1)))
-                    atoms = int(m.group(2))
-            rc = proc.wait()
-        except KeyboardInterrupt:
-            _killpg(proc)
-            proc.wait()
-            rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
-        finally:
-            if timer:
-                timer.cancel()
-            try:
-                screen.close()
-            except OSError as exc:
-                write_error = write_error or exc
-            prog.close()
-        wall = time.monotonic() - t0
+        run = stream(cmd, run_dir, prog, timeout_s, what="the LAMMPS child process", env=env)
+        rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
+                                                        run.write_error, run.wall_s)
         child = {}
         if status_file.exists():
             try:
@@ -125,9 +82,7 @@ class LammpsRunner:
         atoms = int(child.get("natoms") or atoms)
         steps = max(prog.step, int(child.get("step") or 0))
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
-        if timed_out.is_set():
-            status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
-        elif status == "completed":
+        if status == "completed":
             found = diagnose(text)
             if child.get("status") == "failed":
                 status, reason = "failed", child.get("reason") or found or "LAMMPS reported an error"

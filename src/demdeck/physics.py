@@ -177,6 +177,14 @@ def hertz_time(scene: Scene) -> tuple[float, float]:
     return hertz_impact(m / 2, d / 4, y, v)["contact_time_s"], v
 
 
+def servo_force(scene: Scene, area_m2: float, stress_pa: float | None) -> float | None:
+    """The servo's target force (LIGGGHTS' target_val): direction x closure stress x plate area;
+    negative moves the plate toward -axis. None for a stage without a closure stress."""
+    if stress_pa is None:
+        return None
+    return scene.walls.servo.direction * stress_pa * area_m2
+
+
 def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
     return [(s.name, s.steps if s.steps is not None else max(1, round(s.duration_s / dt)))
             for s in scene.stages]

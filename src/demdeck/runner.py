@@ -24,7 +24,7 @@ from . import __version__
 from .backends import Prepared
 from .calibration import record_cost
 from .errors import DemError, EngineFailed, EngineNotFound
-from .fsutil import write_bytes_atomic, write_json_atomic  # noqa: F401 (positions.py imports it from here)
+from .fsutil import write_bytes_atomic, write_json_atomic
 from .scene import AXES
 
 RESULT = "result.json"
@@ -229,57 +229,17 @@ class LiggghtsRunner:
         cmd = self.command(run_dir, np, grid)
         version = liggghts_version()
         prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
-        t0 = time.monotonic()
-        status, reason, atoms = "completed", None, 0
         forced_before = set(run_dir.glob(FORCED_RESTART))
         reserve = _reserve_space(run_dir)
-        write_error: OSError | None = None
-        screen = open(run_dir / SCREEN, "wb")
         try:
-            proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, start_new_session=True)
-        except OSError as exc:
-            screen.close()
-            raise EngineNotFound(f"cannot start LIGGGHTS ({exc})") from None
-        timer = None
-        timed_out = threading.Event()
-        if timeout_s:
-            def _kill():
-                timed_out.set()
-                _killpg(proc)
-            timer = threading.Timer(timeout_s, _kill)
-            timer.start()
-        try:
-            for line in proc.stdout:
-                if write_error is None:
-                    try:
-                        screen.write(line)
-                    except OSError as exc:  # disk full: keep draining the engine, say why at the end
-                        write_error = exc
-                m = _THERMO.match(line)
-                if m:
-                    prog.update(int(m.group(1)))
-                    atoms = int(m.group(2))
-            rc = proc.wait()
-        except KeyboardInterrupt:
-            _killpg(proc)
-            proc.wait()
-            rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
+            run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS")
         finally:
-            if timer:
-                timer.cancel()
-            try:
-                screen.close()
-            except OSError as exc:
-                write_error = write_error or exc
-            prog.close()
             low_space = _free_bytes(run_dir) < LOW_SPACE_BYTES  # measured with the reserve still held
             _release(reserve)
-        wall = time.monotonic() - t0
+        rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
+                                                        run.write_error, run.wall_s)
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
-        if timed_out.is_set():
-            status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
-        elif status == "completed":
+        if status == "completed":
             found = diagnose(text)
             if rc != 0 or found:
                 status = "failed"
@@ -451,6 +411,68 @@ def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
     except OSError:  # a full disk: result.json keeps what the runner wrote
         pass
     return note
+
+
+@dataclass
+class Streamed:
+    """How an engine process ended, as `stream` saw it."""
+
+    rc: int
+    status: str                 # "completed" (the process ended by itself) | "timeout" | "interrupted"
+    reason: str | None
+    atoms: int                  # from the last thermo row
+    write_error: OSError | None  # the screen file could not be written (a full disk)
+    wall_s: float
+
+
+def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | None, *, what: str,
+           env: dict | None = None) -> Streamed:
+    """Run `cmd` in `run_dir` in its own session, copy its output to screen.txt while following the
+    thermo rows for progress, kill its process group at the timeout or on Ctrl-C."""
+    t0 = time.monotonic()
+    status, reason, atoms, write_error = "completed", None, 0, None
+    screen = open(run_dir / SCREEN, "wb")
+    try:
+        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+    except OSError as exc:
+        screen.close()
+        raise EngineNotFound(f"cannot start {what} ({exc})") from None
+    timer = None
+    timed_out = threading.Event()
+    if timeout_s:
+        def _kill():
+            timed_out.set()
+            _killpg(proc)
+        timer = threading.Timer(timeout_s, _kill)
+        timer.start()
+    try:
+        for line in proc.stdout:
+            if write_error is None:
+                try:
+                    screen.write(line)
+                except OSError as exc:  # disk full: keep draining the engine, say why at the end
+                    write_error = exc
+            m = _THERMO.match(line)
+            if m:
+                prog.update(int(m.group(1)))
+                atoms = int(m.group(2))
+        rc = proc.wait()
+    except KeyboardInterrupt:
+        _killpg(proc)
+        proc.wait()
+        rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
+    finally:
+        if timer:
+            timer.cancel()
+        try:
+            screen.close()
+        except OSError as exc:
+            write_error = write_error or exc
+        prog.close()
+    if timed_out.is_set():
+        status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
+    return Streamed(rc, status, reason, atoms, write_error, time.monotonic() - t0)
 
 
 def _killpg(proc: subprocess.Popen) -> None:

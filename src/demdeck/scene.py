@@ -447,18 +447,23 @@ def scene_from_dict(data: dict) -> Scene:
         raise SceneError(_one_sentence(exc)) from None
 
 
-def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
-    path = Path(path)
+def read_toml(path: Path, what: str = "scene file", error: type[Exception] = SceneError) -> tuple[dict, str]:
+    """A TOML file's data and text; `error(one sentence)` if it is missing, not UTF-8 or not TOML."""
     try:
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
-        raise SceneError(f"scene file {path} does not exist") from None
+        raise error(f"{what} {path} does not exist") from None
     except (UnicodeDecodeError, IsADirectoryError, PermissionError) as exc:
-        raise SceneError(f"scene file {path} cannot be read as UTF-8 text ({exc.__class__.__name__})") from None
+        raise error(f"{what} {path} cannot be read as UTF-8 text ({exc.__class__.__name__})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"scene file {path} is not valid TOML: {exc}") from None
+        raise error(f"{what} {path} is not valid TOML: {exc}") from None
+
+
+def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
+    path = Path(path)
+    data, _ = read_toml(path)
     for ov in overrides:
         apply_override(data, *parse_override(ov))
     base_dir = path.resolve().parent

@@ -173,16 +173,9 @@ def is_study_file(path: str | Path) -> bool:
 
 
 def _read_toml(path: Path, what: str) -> tuple[dict, str]:
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise StudyError(f"{what} {path} does not exist") from None
-    except (UnicodeDecodeError, IsADirectoryError, PermissionError) as exc:
-        raise StudyError(f"{what} {path} cannot be read as UTF-8 text ({exc.__class__.__name__})") from None
-    try:
-        return tomllib.loads(text), text
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"{what} {path} is not valid TOML: {exc}") from None
+    from .scene import read_toml
+
+    return read_toml(path, what, StudyError)
 
 
 def _split_path(key: str, where: str) -> list[str]:

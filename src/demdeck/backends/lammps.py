@@ -210,13 +210,6 @@ def _servo_stage(env, ctx: dict, target: float | None) -> str:
     return render(env, "servo_stage.j2", sp=sp, gain=gain, gain_p=gain * ctx["kp"], **ctx)
 
 
-def _target_force(scene: Scene, mesh: WallMesh, stress: float | None) -> float | None:
-    """LIGGGHTS' target_val: direction x stress x plate area (negative: toward -axis)."""
-    if stress is None:
-        return None
-    return scene.walls.servo.direction * stress * mesh.area_m2
-
-
 def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     env = environment(ENGINE)
     grain = physics.particle_material(scene)
@@ -320,7 +313,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
 
     stage_manifest, step = [], 0
     for st, (name, n) in zip(stages, physics.stage_steps(scene, dt)):
-        target = _target_force(scene, servo_mesh, st.target_stress_pa) if servo_mesh is not None else None
+        target = physics.servo_force(scene, servo_mesh.area_m2, st.target_stress_pa) if servo_mesh is not None else None
         law = None if servo_ctx is None else _Section(_servo_stage(env, servo_ctx, target))
         sections.append(render(env, "stage.j2", name=Word(name), steps=n, target=target, servo=law))
         stage_manifest.append(dict(name=name, first_step=step, last_step=step + n,

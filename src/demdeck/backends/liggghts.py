@@ -70,12 +70,6 @@ def _model_words(scene: Scene) -> Words:
     return Words([Word(p) for p in parts])
 
 
-def _servo_force(scene: Scene, mesh: WallMesh, stress: float | None) -> float | None:
-    if stress is None:
-        return None
-    return scene.walls.servo.direction * stress * mesh.area_m2
-
-
 def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     env = environment(ENGINE)
     part = physics.particle_material(scene)
@@ -119,7 +113,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
             axis[AXES.index(m.axis)] = 1.0
             ctx.update(servo=True, com=list(m.centre), axis=axis, vel_max=servo.vel_max_m_s,
                        kp=servo.kp, ki=servo.ki, kd=servo.kd,
-                       target=_servo_force(scene, m, first_target) or servo.direction * 1.0)
+                       target=physics.servo_force(scene, m.area_m2, first_target) or servo.direction * 1.0)
         mesh_ctx.append(ctx)
     if meshes:
         sections.append(render(env, "meshes.j2", meshes=mesh_ctx, model=model, wall_type=WALL_TYPE))
@@ -164,7 +158,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
     servo_mesh = next((m for m in meshes if servo is not None and m.name == servo.mesh), None)
     for st, (name, n) in zip(stages, physics.stage_steps(scene, dt)):
-        target = _servo_force(scene, servo_mesh, st.target_stress_pa) if servo_mesh else None
+        target = physics.servo_force(scene, servo_mesh.area_m2, st.target_stress_pa) if servo_mesh else None
         sections.append(render(env, "stage.j2", name=Word(name), steps=n, target=target, servo=servo_id))
         stage_manifest.append(dict(name=name, first_step=step, last_step=step + n,
                                    target_stress_pa=st.target_stress_pa))

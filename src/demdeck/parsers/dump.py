@@ -37,7 +37,6 @@ def read_dump(path: str | Path, allow_partial_tail: bool = True) -> pd.DataFrame
         if not lines[i].strip():
             i += 1
             continue
-        start = i
         try:
             if lines[i].strip() != "ITEM: TIMESTEP":
                 raise ParseError(path, f"expected 'ITEM: TIMESTEP', got {lines[i][:60]!r}", i + 1)
