@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
               "Bugs these found, all fixed: a scene name with a trailing newline split a deck line (`$` in the "
               "name and word patterns); a damaged VTK version line crashed VTK (segmentation fault) and a blob "
               "without its newline, or a renamed array, gave other numbers; Python's float took `1_0` and Unicode "
-              "digits; log rows vanished silently (a damaged step, header or `Loop time` line, NULs, a row run "
+              "digits, and str.split a control character in place of a last digit (`0.52` read as 0.5); log rows vanished silently (a damaged step, header or `Loop time` line, NULs, a row run "
               "into a message); ave/time rows turned into comments vanished, and a 20-digit step crashed; "
               "LIGGGHTS stopped by SIGTERM exits 0 and looked completed; SceneErrors quoted line breaks."]
     opts = ("" if args.cases == 2000 else f" --cases {args.cases}") + (" --quick" if args.quick else "")

@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
-
-from . import physics
+if TYPE_CHECKING:  # pandas is imported where it is used: `demdeck --help` stays fast
+    import pandas as pd
 
 KNOBS = {"rayleigh_fraction": ("timestep.rayleigh_fraction", [0.05, 0.1, 0.2, 0.4, 0.8, 1.0]),
          "softening": ("material.softening", [1.0, 10.0, 100.0, 1000.0])}
@@ -40,6 +40,8 @@ def _measure(run_dir: Path, prepared) -> dict:
     base = others[0].centre[i] if others else scene.domain.lo_m[i]
     z = float(upper["wall_position_m"])
     height = abs(z - base)
+    from . import physics
+
     solid = physics.particle_count(scene) * physics.mean_particle_volume(scene)
     return {"stress_pa": float(upper["mean_normal_stress_pa"]), "strain": (z0 - z) / abs(z0 - base),
             "packing_fraction": solid / (mesh.area_m2 * height)}
@@ -69,6 +71,8 @@ def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, ou
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         rows = list(pool.map(lambda v: run_setting(Path(scene_path), knob, v, engine, list(overrides), out),
                              values))
+    import pandas as pd
+
     df = pd.DataFrame(rows).sort_values("value").reset_index(drop=True)
     ok = df[df["status"] == "completed"]
     if ok.empty:
