@@ -88,10 +88,20 @@ def result_of(out: Path) -> dict:
     return json.loads((out / "result.json").read_text())
 
 
-def assert_rows_match_reference(partial: pd.DataFrame, reference: pd.DataFrame, missing_ok: bool = False) -> None:
-    """Every row of a partial table equals the same (step, wall) row of the undisturbed run; with
-    `missing_ok`, a value may also be missing (NaN: a dump the full disk never let the engine write),
-    never different."""
+def salvaged_steps(out: Path) -> set[int]:
+    """Steps of the dumps the runner set aside after the run (cut by the kill)."""
+    steps = set()
+    for s in result_of(out).get("salvaged", []):
+        stem = Path(s["file"]).stem
+        if stem.rsplit("_", 1)[-1].isdigit():
+            steps.add(int(stem.rsplit("_", 1)[-1]))
+    return steps
+
+
+def assert_rows_match_reference(partial: pd.DataFrame, reference: pd.DataFrame, missing_ok=False) -> None:
+    """Every row of a partial table equals the same (step, wall) row of the undisturbed run. A value may
+    also be missing (NaN), never different: with `missing_ok` True anywhere (dumps a full disk never let
+    the engine write), or in the rows of the steps `missing_ok` lists (dumps the kill cut, set aside)."""
     assert len(partial) > 0
     key = ["step", "wall"]
     ref = reference.set_index(key)
@@ -102,7 +112,11 @@ def assert_rows_match_reference(partial: pd.DataFrame, reference: pd.DataFrame, 
         a, b = got[col], ref[col]
         if pd.api.types.is_float_dtype(a):
             x, y = a.to_numpy(), b.to_numpy()
-            same = (x == y) | (np.isnan(x) & np.isnan(y)) | (missing_ok & np.isnan(x))
+            if isinstance(missing_ok, bool):
+                may_miss = np.full(len(x), missing_ok)
+            else:
+                may_miss = got.index.get_level_values("step").isin(list(missing_ok))
+            same = (x == y) | (np.isnan(x) & np.isnan(y)) | (may_miss & np.isnan(x))
             assert same.all(), (col, got.index[~same][:5].tolist())
         else:
             assert (a.fillna("") == b.fillna("")).all(), col
@@ -141,7 +155,7 @@ def sigkill_case(tmp_path: Path, reference, after: str = "post/mesh_lower_20000.
     assert 0 < r["steps_completed"] < r["total_steps"]
     assert r["tables"]["written"] and r["tables"]["complete"] is False
     partial = read_stress_table(out / "stress.parquet")
-    assert_rows_match_reference(partial, reference[1])
+    assert_rows_match_reference(partial, reference[1], salvaged_steps(out))
     assert engine_pids(out) == []
 
 
@@ -165,7 +179,7 @@ def sigterm_case(tmp_path: Path, reference, after: str = "post/mesh_lower_20000.
     from demdeck.parsers import read_log
     log = read_log(out / "log.liggghts", allow_truncated=True)
     assert not log.finished and log.runs[-1].complete is False
-    assert_rows_match_reference(read_stress_table(out / "stress.parquet"), reference[1])
+    assert_rows_match_reference(read_stress_table(out / "stress.parquet"), reference[1], salvaged_steps(out))
     assert r["tables"]["complete"] is False
 
 
@@ -232,7 +246,7 @@ def file_size_limit_case(tmp_path: Path, monkeypatch, reference, limit: int = 60
     r = result_of(out)
     assert r["complete"] is False and r["reason"] == res.reason
     table = stress_table(out)  # what the salvage left is a consistent partial table
-    assert_rows_match_reference(table, reference[1])
+    assert_rows_match_reference(table, reference[1], salvaged_steps(out))
 
 
 @engine
@@ -244,7 +258,7 @@ def test_timeout_kills_the_engine_and_marks_the_run(tmp_path, reference):
     r = result_of(out)
     assert r["status"] == "timeout" and not r["complete"] and "timeout" in r["reason"]
     if r["tables"]["written"]:
-        assert_rows_match_reference(read_stress_table(out / "stress.parquet"), reference[1])
+        assert_rows_match_reference(read_stress_table(out / "stress.parquet"), reference[1], salvaged_steps(out))
     assert engine_pids(out) == []
 
 

@@ -34,6 +34,7 @@ from ..materials import Material
 from ..meshes import WallMesh, plate_extent
 from ..positions import MAX_ATTEMPTS, random_positions
 from ..scene import AXES, Scene
+from .capabilities import scene_capabilities
 
 ENGINE = "lammps"
 
@@ -73,17 +74,7 @@ def _spans_cross_section(scene: Scene, mesh: WallMesh) -> bool:
 
 def required_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
     c = scene.contact
-    caps = {c.model, c.tangential}
-    if c.rolling_friction is not None:
-        caps.add("rolling_friction")
-    if c.cohesion_energy_density_j_m3 is not None:
-        caps.add("cohesion")
-    if scene.walls.planes:
-        caps.add("planes")
-    if meshes:
-        caps.add("mesh_walls")
-    if scene.walls.servo is not None:
-        caps.add("servo")
+    caps = scene_capabilities(scene, meshes)
     if scene.outputs.particles_vtk_every_steps:
         caps.add("text_dumps")
     user = {s.name for s in scene.walls.meshes if s.file is not None}

@@ -14,6 +14,7 @@ from ..deck import Deck, Word, Words, environment, render
 from ..errors import UnsupportedFeature
 from ..meshes import WallMesh
 from ..scene import AXES, Scene
+from .capabilities import scene_capabilities
 
 ENGINE = "liggghts"
 PARTICLE_TYPE, WALL_TYPE, PLANE_TYPE = 1, 2, 3
@@ -207,18 +208,7 @@ class _Section(Word):
 
 
 def required_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
-    caps = {scene.contact.model, scene.contact.tangential}
-    if scene.contact.rolling_friction is not None:
-        caps.add("rolling_friction")
-    if scene.contact.cohesion_energy_density_j_m3 is not None:
-        caps.add("cohesion")
-    if scene.walls.planes:
-        caps.add("planes")
-    if meshes:
-        caps.add("mesh_walls")
-    if scene.walls.servo is not None:
-        caps.add("servo")
-    return caps
+    return scene_capabilities(scene, meshes)
 
 
 def ensure_supported(scene: Scene, meshes: list[WallMesh]) -> None:
