@@ -210,9 +210,13 @@ def test_resume_after_sigkill_of_the_driver(tmp_path):
     wait_for(lambda: not engines_in(out) and all(s.state != "running" for s in case_states(out).values()),
              15, "the workers and engines of the killed sweep to die")
     states = case_states(out)
-    assert {k for k, s in states.items() if s.state == "done"} == set(done)
-    for h in half:
-        assert states[h].state == "pending" and states[h].detail == "interrupted"
+    done_now = {k for k, s in states.items() if s.state == "done"}
+    # nothing finished is lost; a case may also have finished between the snapshot and the kill
+    assert set(done) <= done_now, {k: (s.state, s.detail) for k, s in states.items()}
+    interrupted = [h for h in half if h not in done_now]
+    assert interrupted, "every running case finished before the kill landed; nothing was half-written"
+    for h in interrupted:
+        assert states[h].state == "pending" and states[h].detail == "interrupted", (states[h].state, states[h].detail)
         assert not (out / "cases" / h / CASE_JSON).exists()
 
     proc = run_cli("sweep", study, "--out", out, "--no-progress", check=True)
