@@ -78,6 +78,13 @@ class Words(Word):
         return str.__new__(cls, _words(values))
 
 
+class Section(Word):
+    """An already-rendered fragment: it passed every check of its own template, so it is not re-checked."""
+
+    def __new__(cls, text: str):
+        return str.__new__(cls, text.rstrip("\n"))
+
+
 @dataclass(frozen=True)
 class Deck:
     """What a backend compiles: file name -> text or bytes. `main` names the deck to execute."""

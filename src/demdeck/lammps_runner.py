@@ -18,11 +18,9 @@ import sys
 from pathlib import Path
 
 from .backends import Prepared
-from .calibration import record_cost
 from .errors import EngineNotFound
 from .lammps_child import LOG, STATUS
-from .runner import (SCREEN, RunResult, _Progress, _tail, diagnose, loading_axis, processor_grid, salvage,
-                     stream)
+from .runner import SCREEN, RunResult, _tail, begin, diagnose, finish, stream
 
 __all__ = ["LammpsRunner", "mpiexec", "LOG"]
 
@@ -59,13 +57,9 @@ class LammpsRunner:
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
             progress: bool | None = None) -> RunResult:
         run_dir = Path(run_dir)
-        manifest = json.loads((run_dir / "outputs.json").read_text())
-        total = int(manifest.get("total_steps", 0))
-        grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
-        cmd = self.command(run_dir, np, grid)
+        manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
         status_file = run_dir / STATUS
         status_file.unlink(missing_ok=True)
-        prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
         env = dict(os.environ)
         env.setdefault("OMP_NUM_THREADS", "1")
         env["PYTHONUNBUFFERED"] = "1"
@@ -99,11 +93,4 @@ class LammpsRunner:
                         scene_id=prepared.scene_id, wall_s=round(wall, 3), steps_completed=steps,
                         total_steps=total, np=np, particles=atoms, command=cmd, reason=reason,
                         log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
-        if status != "completed":
-            res.salvaged = salvage(run_dir, manifest)   # a cut last row is set aside, the rest is kept
-        res.write(run_dir)
-        if status == "completed":
-            record_cost(self.engine, wall, total, atoms, np)
-        if status == "interrupted":
-            raise KeyboardInterrupt
-        return res
+        return finish(res, run_dir, manifest, wall)

@@ -185,6 +185,16 @@ def servo_force(scene: Scene, area_m2: float, stress_pa: float | None) -> float 
     return scene.walls.servo.direction * stress_pa * area_m2
 
 
+def stage_windows(scene: Scene, dt: float) -> list[dict]:
+    """Each stage's steps and its step window (first_step, last_step] as both decks run them."""
+    out, step = [], 0
+    for st, (name, n) in zip(scene.stages, stage_steps(scene, dt)):
+        out.append(dict(name=name, steps=n, first_step=step, last_step=step + n,
+                        target_stress_pa=st.target_stress_pa))
+        step += n
+    return out
+
+
 def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
     return [(s.name, s.steps if s.steps is not None else max(1, round(s.duration_s / dt)))
             for s in scene.stages]

@@ -223,12 +223,8 @@ class LiggghtsRunner:
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
             progress: bool | None = None) -> RunResult:
         run_dir = Path(run_dir)
-        manifest = json.loads((run_dir / "outputs.json").read_text())
-        total = int(manifest.get("total_steps", 0))
-        grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
-        cmd = self.command(run_dir, np, grid)
+        manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
         version = liggghts_version()
-        prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
         forced_before = set(run_dir.glob(FORCED_RESTART))
         reserve = _reserve_space(run_dir)
         try:
@@ -250,14 +246,30 @@ class LiggghtsRunner:
                         wall_s=round(wall, 3), steps_completed=prog.step, total_steps=total, np=np,
                         particles=atoms, command=cmd, reason=reason, log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
         res.leftovers = leftovers
-        if status != "completed":
-            res.salvaged = salvage(run_dir, manifest)
-        res.write(run_dir)
-        if status == "completed":
-            record_cost(self.engine, wall, total, atoms, np)
-        if status == "interrupted":
-            raise KeyboardInterrupt
-        return res
+        return finish(res, run_dir, manifest, wall)
+
+
+def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | None):
+    """What both runners do first: the manifest, the step total, the command with its processor grid,
+    and the progress line (on when stderr is a terminal, unless told)."""
+    manifest = json.loads((run_dir / "outputs.json").read_text())
+    total = int(manifest.get("total_steps", 0))
+    grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
+    prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
+    return manifest, total, runner.command(run_dir, np, grid), prog
+
+
+def finish(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> RunResult:
+    """What both runners do last: set aside cut outputs of an unfinished run, write result.json, record
+    the cost of a completed one, and pass a Ctrl-C on."""
+    if res.status != "completed":
+        res.salvaged = salvage(run_dir, manifest)  # a cut last row or dump is set aside, the rest is kept
+    res.write(run_dir)
+    if res.status == "completed":
+        record_cost(res.engine, wall, res.total_steps, res.particles, res.np)
+    if res.status == "interrupted":
+        raise KeyboardInterrupt
+    return res
 
 
 # ---------------------------------------------------------------- faults: signals, full disks, partial outputs

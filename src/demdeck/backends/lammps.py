@@ -28,7 +28,7 @@ import numpy as np
 import trimesh
 
 from .. import __version__, physics
-from ..deck import Deck, Word, Words, environment, num, render
+from ..deck import Deck, Section, Word, Words, environment, num, render
 from ..errors import UnsupportedFeature
 from ..materials import Material
 from ..meshes import WallMesh, plate_extent
@@ -184,12 +184,6 @@ def _model(scene: Scene, *, wall: bool, friction: float) -> Words:
 
 
 # ---------------------------------------------------------------- compile
-class _Section(Word):
-    """An already-rendered fragment: it passed every check of its own template, so it is not re-checked."""
-
-    def __new__(cls, text: str):
-        return str.__new__(cls, text.rstrip("\n"))
-
 
 def _servo_stage(env, ctx: dict, target: float | None) -> str:
     """The servo law of one stage: held still without a target (LIGGGHTS' `servo/integrate stop`), else
@@ -293,29 +287,28 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     if out.particles_text_every_steps:
         sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
-    stages = scene.stages
     servo_ctx = None
     if servo_mesh is not None:
         servo_ctx = dict(forces=Word(f"force_{servo_mesh.name}"), component=1 + AXES.index(servo_mesh.axis),
                          vel_max=servo.vel_max_m_s, kp=servo.kp, ki=servo.ki, kd=servo.kd, dt=dt)
         sections.append(render(env, "servo.j2", name=Word(servo_mesh.name),
                                displacement=Word(f"servo_{servo_mesh.name}_disp"),
-                               stopped=_Section(_servo_stage(env, servo_ctx, None)), **servo_ctx))
+                               stopped=Section(_servo_stage(env, servo_ctx, None)), **servo_ctx))
 
-    stage_manifest, step = [], 0
-    for st, (name, n) in zip(stages, physics.stage_steps(scene, dt)):
-        target = physics.servo_force(scene, servo_mesh.area_m2, st.target_stress_pa) if servo_mesh is not None else None
-        law = None if servo_ctx is None else _Section(_servo_stage(env, servo_ctx, target))
-        sections.append(render(env, "stage.j2", name=Word(name), steps=n, target=target, servo=law))
-        stage_manifest.append(dict(name=name, first_step=step, last_step=step + n,
-                                   target_stress_pa=st.target_stress_pa))
-        step += n
+    windows = physics.stage_windows(scene, dt)
+    for w in windows:
+        target = (physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"])
+                  if servo_mesh is not None else None)
+        law = None if servo_ctx is None else Section(_servo_stage(env, servo_ctx, target))
+        sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target, servo=law))
+    stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
+    step = windows[-1]["last_step"]
 
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
     text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
                   scene_id=Word(scene_id), domain=[v for pair_ in zip(lo, hi) for v in pair_],
                   n_types=1, skin=physics.neighbor_skin(scene),
-                  sections=[_Section(s) for s in sections])
+                  sections=[Section(s) for s in sections])
     walls_manifest = [dict(name=m.name, kind="servo" if m is servo_mesh else "mesh", area_m2=m.area_m2,
                            inward_normal=list(m.inward_normal), vtk_pattern=None, stl_pattern=None)
                       for m in meshes]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 from .. import __version__, physics
-from ..deck import Deck, Word, Words, environment, render
+from ..deck import Deck, Section, Word, Words, environment, render
 from ..errors import UnsupportedFeature
 from ..meshes import WallMesh
 from ..scene import AXES, Scene
@@ -155,21 +155,21 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     if out.particles_text_every_steps:
         sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
-    stage_manifest, step = [], 0
     servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
     servo_mesh = next((m for m in meshes if servo is not None and m.name == servo.mesh), None)
-    for st, (name, n) in zip(stages, physics.stage_steps(scene, dt)):
-        target = physics.servo_force(scene, servo_mesh.area_m2, st.target_stress_pa) if servo_mesh else None
-        sections.append(render(env, "stage.j2", name=Word(name), steps=n, target=target, servo=servo_id))
-        stage_manifest.append(dict(name=name, first_step=step, last_step=step + n,
-                                   target_stress_pa=st.target_stress_pa))
-        step += n
+    windows = physics.stage_windows(scene, dt)
+    for w in windows:
+        target = physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
+        sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target,
+                               servo=servo_id))
+    stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
+    step = windows[-1]["last_step"]
 
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
     text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
                   scene_id=Word(scene_id), hard_particles=max(part.youngs_modulus_pa, wall.youngs_modulus_pa)
                   > HARD_PARTICLES_ABOVE_PA, domain=[v for pair in zip(lo, hi) for v in pair],
-                  n_types=nt, skin=physics.neighbor_skin(scene), sections=[_Section(s) for s in sections])
+                  n_types=nt, skin=physics.neighbor_skin(scene), sections=[Section(s) for s in sections])
     manifest = dict(engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
                     stages=stage_manifest)
@@ -199,12 +199,6 @@ def _insertion(env, scene: Scene, density: float) -> str:
     return render(env, "insertion.j2", templates=templates, density=density, dist_seed=seeds[0],
                   ins_seed=seeds[1], weights=weights, box=box, amount_key=Word(amount_key), amount=amount)
 
-
-class _Section(Word):
-    """An already-rendered fragment: it passed every check of its own template, so it is not re-checked."""
-
-    def __new__(cls, text: str):
-        return str.__new__(cls, text.rstrip("\n"))
 
 
 def required_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
