@@ -31,28 +31,23 @@ def is_scene(path: Path) -> bool:
     return "sweep" not in tomllib.loads(path.read_text())
 
 
-def render_all(engine: str) -> dict[str, str]:
-    out = {}
+def _decks(engine: str):
+    """(study stem, Deck) of every shipped scene the engine can render."""
     for study in filter(is_scene, golden_studies()):
         try:
-            deck = prepare(load_scene(study), engine).deck
+            yield study.stem, prepare(load_scene(study), engine).deck
         except UnsupportedFeature:
             continue
-        out[f"{study.stem}.deck"] = deck.files[deck.main]
-    return out
+
+
+def render_all(engine: str) -> dict[str, str]:
+    return {f"{stem}.deck": deck.files[deck.main] for stem, deck in _decks(engine)}
 
 
 def render_data(engine: str) -> dict[str, str]:
     """Data files a deck reads (LAMMPS: particles.data, the seeded insertion), as `<study>.<file>`."""
-    out = {}
-    for study in filter(is_scene, golden_studies()):
-        try:
-            deck = prepare(load_scene(study), engine).deck
-        except UnsupportedFeature:
-            continue
-        out.update({f"{study.stem}.{name}": text for name, text in deck.files.items()
-                    if name.endswith(".data") and isinstance(text, str)})
-    return out
+    return {f"{stem}.{name}": text for stem, deck in _decks(engine) for name, text in deck.files.items()
+            if name.endswith(".data") and isinstance(text, str)}
 
 
 def main() -> int:

@@ -459,15 +459,8 @@ def _figures(study_dir: Path, collected: Collected, summary: Summary, fig_dir: P
         tg = fin["target_stress_pa"].dropna()
         if len(tg):
             ax.axhline(tg.iloc[0] / 1e6, color="k", ls=":", lw=0.8, label="target")
-        ax.set_xlabel("grain diameter (mm)")
-        ax.set_ylabel("plateau normal stress (MPa)")
-        ax.set_title("Final-stage plateau wall stress versus diameter", fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-        fig.tight_layout()
-        p = fig_dir / "final_stress_vs_diameter.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        p = _finish_figure(fig, ax, fig_dir / "final_stress_vs_diameter.png", "grain diameter (mm)",
+                           "plateau normal stress (MPa)", "Final-stage plateau wall stress versus diameter")
         out.append(("Final-stage plateau normal stress versus diameter (each wall; bars: std over the window)", p))
 
     comp = _loading(summary.compaction)
@@ -482,15 +475,8 @@ def _figures(study_dir: Path, collected: Collected, summary: Summary, fig_dir: P
                 x = g["target_stress_pa"].where(g["target_stress_pa"].notna(), g["normal_stress_pa"])
                 ax.plot(x / 1e6, g["packing_fraction"], color=colors[lab], marker="o", ms=3, lw=1.0,
                         ls=styles[dias.index(dia) % len(styles)], label=f"{lab}, d = {dia * 1e3:.3g} mm")
-        ax.set_xlabel("closure stress of the stage (MPa)")
-        ax.set_ylabel("packing fraction")
-        ax.set_title("Packing fraction at each loading stage's plateau", fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-        fig.tight_layout()
-        p = fig_dir / "packing_fraction.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
+        p = _finish_figure(fig, ax, fig_dir / "packing_fraction.png", "closure stress of the stage (MPa)",
+                           "packing fraction", "Packing fraction at each loading stage's plateau")
         out.append(("Packing fraction versus closure stress (a line per proppant and diameter)", p))
     return out
 
@@ -666,3 +652,18 @@ def _inline_html(text: str) -> str:
     s = html.escape(text)
     s = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", s)
     return re.sub(r"`(.+?)`", r"<code>\1</code>", s)
+
+
+def _finish_figure(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> Path:
+    """Labels, grid and an outside legend on a one-panel figure, saved as PNG and closed."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
