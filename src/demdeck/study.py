@@ -647,7 +647,7 @@ def run_case(study_dir: str | Path, case_id: str, *, np: int = 1, timeout_s: flo
 
 def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: float | None) -> dict:
     from .backends import prepare
-    from .runner import runner_for, write_run_dir
+    from .runner import record_tables, runner_for, write_run_dir
     from .scene import LoadedScene, scene_from_dict
     from .tables import stress_table, write_tables
 
@@ -658,9 +658,6 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
                          f"demdeck changed since the sweep was expanded); re-run the sweep")
     write_run_dir(prepared, case_dir, overwrite=True)
     result = runner_for(spec["engine"]).run(case_dir, prepared, np=np, timeout_s=timeout_s, progress=False)
-    from . import runner
-
-    record = getattr(runner, "record_tables", None)  # result.json "tables": complete or not
     out = {"status": result.status, "wall_s": result.wall_s, "steps_completed": result.steps_completed,
            "total_steps": result.total_steps, "particles": result.particles,
            "engine_version": result.engine_version, "tables": False}
@@ -669,10 +666,9 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
         write_tables(case_dir, table)
         out["tables"] = True
         out["table_rows"] = int(len(table))
-        note = record(case_dir, table) if record else {}
+        note = record_tables(case_dir, table)  # result.json "tables": complete or not
     except (DemError, OSError) as exc:  # OSError: a full disk while writing the tables
-        if record:
-            record(case_dir, None, str(exc))
+        record_tables(case_dir, None, str(exc))
         if result.status == "completed":
             return out | {"state": "failed", "reason": f"the run completed but its tables failed: {exc}"}
         note = {}
