@@ -2,12 +2,14 @@
 
 The model is calibrated from measured runs only (calibration.py): first the smoke and the proppant
 scene are run and recorded into a scratch store; then proppant-like packs 10^3, 10^4 and 10^5 grains
-across (the proppant scene widened, same height, a shortened loading stage) are predicted *before*
-they run, and each measured run is added to the store only after its prediction was taken.
+across (the proppant scene widened, same height, a shortened loading stage: the 10^3 and 10^4 packs
+jam and are held loaded, the 10^5 one ends in the approach) are predicted *before* they run, and each
+measured run is added to the store only after its prediction was taken.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -23,7 +25,7 @@ from demdeck.scene import load_scene
 from .common import ROOT, markdown_table, write_section
 
 PROPPANT = ROOT / "studies/proppant_compression.toml"
-SIZES = [(1_000, 20000), (10_000, 8000), (100_000, 1500)]  # (grains, steps of the loading stage)
+SIZES = [(1_000, 80000), (10_000, 72000), (100_000, 1500)]  # (grains, steps of the loading stage)
 
 
 def widened(grains: int, steps: int) -> list[str]:
@@ -57,23 +59,28 @@ def main() -> None:
         for grains, steps in SIZES:
             loaded = load_scene(PROPPANT, widened(grains, steps))
             model = calibration.load_model("liggghts")
-            est = estimate(loaded.scene, model.per_particle_step_s, model.per_step_s)
+            est = estimate(loaded.scene, model)
             prepared, res = run(loaded, scratch, f"n{grains}")  # the runner records it after
             err = est.predicted_wall_s / res.wall_s - 1
-            rows.append([f"{res.particles:,}", f"{res.total_steps:,}", f"{est.predicted_wall_s:.1f}",
+            rec = json.loads(calibration.store_path().read_text())["liggghts"][-1]
+            rows.append([f"{res.particles:,}", f"{res.total_steps:,}",
+                         f"{est.loose_steps:,} / {est.loaded_steps:,}",
+                         f"{rec['loose_steps']:,.0f} / {rec['loaded_steps']:,.0f}", f"{est.predicted_wall_s:.1f}",
                          f"{res.wall_s:.1f}", f"{100 * err:+.0f} %", "within 30 %",
                          "met" if abs(err) <= 0.30 else "missed", model.records])
+        final = calibration.load_model("liggghts")
     body = ("## Cost model\n\n`demdeck estimate` before each run (model fitted to the runs measured "
             "before it) against the measured wall time, one core:\n\n"
-            + markdown_table(["grains", "steps", "predicted s", "measured s", "error", "aim", "", "runs fitted"],
-                             rows))
-    body += ("\n\nWhy it misses: the cost of a particle-step depends on the phase. Grains falling or "
-             "pushed loose by the approaching platen have few contacts and cost about 0.1 µs per "
-             "particle-step; the jammed, loaded pack costs about 0.25 µs. The model has no phase term, so "
-             "it is right only for runs with the phase mix of the runs it was fitted to (here the smoke "
-             "and proppant runs, which end jammed and loaded). What would close it: split each "
-             "loading stage in the estimate into the approach (gap to jamming / vel_max) and the held load, "
-             "record both step counts with each run, and fit a loose and a dense cost per particle-step.")
+            + markdown_table(["grains", "steps", "loose / loaded steps predicted", "... measured",
+                              "predicted s", "measured s", "error", "aim", "", "runs fitted"], rows))
+    body += ("\n\nThe model (calibration.py) has two phases: *loose* steps, before the servo platen has compacted "
+             "the inserted grains to jamming (predicted from the gap, the insertion packing and the platen's "
+             "top speed: physics.approach_steps), and *loaded* steps of the jammed pack; each run records both "
+             "from its thermo `cpu` column and the platen's averaged stress. Coefficients fitted to all "
+             f"{final.records} runs: {final.per_step_s * 1e6:.3g} µs per step, "
+             f"{final.per_particle_step_loose_s * 1e9:.3g} ns per loose and "
+             f"{final.per_particle_step_loaded_s * 1e9:.3g} ns per loaded particle-step, start-up "
+             f"{final.startup_s:.2f} s + {final.startup_per_particle_s * 1e6:.3g} µs per particle.")
     write_section("cost", body, "python -m bench cost")
     print(body)
 

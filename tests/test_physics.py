@@ -68,7 +68,7 @@ def test_estimate_of_the_proppant_study():
     assert est.dt_s == pytest.approx(0.2 * est.rayleigh_time_s)
     assert est.steps == sum(n for _, n in est.stage_steps)
     assert 1000 < est.particles < 2000
-    assert est.predicted_wall_s == pytest.approx(est.particle_steps * est.cost_per_particle_step_s)
+    assert est.predicted_wall_s == pytest.approx(est.particle_steps * est.cost_per_particle_step_loaded_s)
     assert est.cost_per_step_s == 0.0
     assert est.steps_per_contact > physics.MIN_STEPS_PER_CONTACT
 

@@ -1,18 +1,28 @@
 """The cost model, calibrated from measured runs and stored, not hard-coded.
 
-wall time = steps x (per_step + particles x per_particle_step) x (1 / ranks, ideally)
+wall time x ranks = startup + sum over the phases of steps x (per_step + particles x per_particle_step[phase])
+startup = startup_s + particles x startup_per_particle_s
 
-`per_step` is what a step costs whatever the particle count (mesh walls, the servo, fixes, output);
-`per_particle_step` is the pair and integration work. Every completed run records (wall time x ranks,
-steps, particles) per engine; `fit()` solves the two coefficients by non-negative least squares over the
-last 50 records (relative errors, so small and large runs weigh alike). With records of one size only,
-`per_step` cannot be told apart and the whole cost goes to `per_particle_step`. Before any run the
-measured LIGGGHTS default of ENGINES.md is used. Records live in $DEMDECK_HOME/costs.json (default
-~/.local/share/demdeck).
+Two phases, because a particle-step does not cost the same all run long (measured on the proppant
+scene: about 0.1 s per 1000 steps of 1400 grains while the platen compacts the loose grains, up to ten
+times that once the pack has jammed and holds the load): *loose* (before the servo platen's load
+builds) and *loaded*. `per_step` is what a step costs whatever the particle count (mesh walls, the
+servo, fixes, output); `startup` is reading, insertion and set-up outside the engine's loops.
+
+Every completed run records, per engine, the seconds and steps of each phase, read from the run's
+thermo `cpu` column (the engines' elapsed loop time, at each output interval) and the servo wall's
+averaged force (an interval is loaded once that stress passes :data:`LOADED_FRACTION` of the scene's
+lowest closure stress), and the startup (wall time less the loop times). `fit()` solves the
+coefficients by non-negative least squares on relative errors (small and large runs weigh alike) over
+the last :data:`KEEP` records. Coefficients the records cannot tell apart fall back: with one particle
+count only, `per_step` is 0 (all of it per particle-step); a phase never measured costs what the other
+does. Before any run the measured LIGGGHTS default of ENGINES.md is used. Records live in
+$DEMDECK_HOME/costs.json (default ~/.local/share/demdeck).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from dataclasses import dataclass
@@ -24,19 +34,31 @@ from .fsutil import write_json_atomic
 from .physics import DEFAULT_COST_PER_PARTICLE_STEP_S
 
 KEEP = 50
+#: the servo wall's averaged stress above this fraction of the scene's lowest closure stress is "loaded"
+LOADED_FRACTION = 0.05
+PHASES = ("loose", "loaded")
+_FIELDS = ("core_s", "particles", "loose_steps", "loose_s", "loaded_steps", "loaded_s")
 
 
 @dataclass(frozen=True)
 class CostModel:
     per_step_s: float
-    per_particle_step_s: float
-    records: int
+    per_particle_step_loose_s: float
+    per_particle_step_loaded_s: float
+    startup_s: float = 0.0
+    startup_per_particle_s: float = 0.0
+    records: int = 0
 
-    def predict(self, particles: int, steps: int, ranks: int = 1) -> float:
-        return steps * (self.per_step_s + particles * self.per_particle_step_s) / max(ranks, 1)
+    def startup(self, particles: int) -> float:
+        return self.startup_s + particles * self.startup_per_particle_s
+
+    def predict(self, particles: int, loose_steps: int, loaded_steps: int, ranks: int = 1) -> float:
+        loop = (loose_steps * (self.per_step_s + particles * self.per_particle_step_loose_s)
+                + loaded_steps * (self.per_step_s + particles * self.per_particle_step_loaded_s))
+        return (self.startup(particles) + loop) / max(ranks, 1)
 
 
-DEFAULT = CostModel(0.0, DEFAULT_COST_PER_PARTICLE_STEP_S, 0)
+DEFAULT = CostModel(0.0, DEFAULT_COST_PER_PARTICLE_STEP_S, DEFAULT_COST_PER_PARTICLE_STEP_S)
 
 
 def store_path() -> Path:
@@ -44,48 +66,98 @@ def store_path() -> Path:
     return Path(home) / "costs.json"
 
 
+def _good(r) -> bool:
+    return (isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) and r[k] >= 0 for k in _FIELDS)
+            and r["core_s"] > 0 and r["particles"] > 0 and r["loose_steps"] + r["loaded_steps"] > 0)
+
+
 def _records() -> dict[str, list[dict]]:
+    """The stored records, per engine; anything malformed (or from an older format) is left out."""
     try:
         data = json.loads(store_path().read_text())
     except (OSError, ValueError):
         return {}
     if not isinstance(data, dict):
         return {}
-    good = {}
-    for engine, recs in data.items():
-        if isinstance(recs, list):
-            good[engine] = [r for r in recs if isinstance(r, dict) and
-                            all(isinstance(r.get(k), (int, float)) and r[k] > 0 for k in ("core_s", "steps", "particles"))]
-    return good
+    return {engine: [r for r in recs if _good(r)] for engine, recs in data.items() if isinstance(recs, list)}
+
+
+def _nnls(a: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Non-negative least squares of a few unknowns: the best of the unconstrained solutions on every
+    subset of the columns that comes out non-negative (exact for a handful of columns)."""
+    best, best_res = np.zeros(a.shape[1]), float(np.sum(y ** 2))
+    for keep in itertools.product((False, True), repeat=a.shape[1]):
+        cols = np.flatnonzero(keep)
+        if not len(cols):
+            continue
+        sol, *_ = np.linalg.lstsq(a[:, cols], y, rcond=None)
+        if np.all(sol >= 0):
+            res = float(np.sum((a[:, cols] @ sol - y) ** 2))
+            if res < best_res - 1e-15 * best_res:
+                best, best_res = np.zeros(a.shape[1]), res
+                best[cols] = sol
+    return best
 
 
 def fit(records: list[dict]) -> CostModel:
     if not records:
         return DEFAULT
-    wall = np.array([r["core_s"] for r in records], float)
-    steps = np.array([r["steps"] for r in records], float)
-    parts = np.array([r["particles"] for r in records], float)
-    ps = steps * parts
-    if len(set(parts)) < 2:
-        return CostModel(0.0, float(np.median(wall / ps)), len(records))
-    # minimise sum ((a steps + b particle_steps - wall) / wall)^2 with a, b >= 0
-    a_mat = np.column_stack([steps / wall, ps / wall])
-    (a, b), *_ = np.linalg.lstsq(a_mat, np.ones_like(wall), rcond=None)
-    if a < 0 or b <= 0:
-        return CostModel(0.0, float(np.median(wall / ps)), len(records))
-    return CostModel(float(a), float(b), len(records))
+    sizes = {r["particles"] for r in records}
+    rows, ys = [], []
+    for r in records:
+        for k, phase in enumerate(PHASES):
+            steps, secs = r[f"{phase}_steps"], r[f"{phase}_s"]
+            if steps > 0 and secs > 0:
+                row = np.zeros(3)
+                row[0] = steps if len(sizes) > 1 else 0.0   # per_step needs two particle counts
+                row[1 + k] = steps * r["particles"]
+                rows.append(row / secs)                     # relative errors
+                ys.append(1.0)
+    if not rows:
+        return DEFAULT
+    a, b_loose, b_loaded = _nnls(np.array(rows), np.array(ys))
+    if b_loose <= 0 and b_loaded <= 0:
+        return DEFAULT
+    b_loose, b_loaded = b_loose or b_loaded, b_loaded or b_loose
+    start = np.array([max(0.0, r["core_s"] - r["loose_s"] - r["loaded_s"]) for r in records])
+    n = np.array([r["particles"] for r in records], float)
+    if len(sizes) > 1:
+        w = 1.0 / np.maximum(start, 0.05)                    # relative, but a startup of ~0 s weighs as 50 ms
+        c0, c1 = _nnls(np.column_stack([w, n * w]), start * w)
+    else:
+        c0, c1 = float(np.median(start)), 0.0
+    return CostModel(float(a), float(b_loose), float(b_loaded), float(c0), float(c1), len(records))
 
 
 def load_model(engine: str) -> CostModel:
     return fit(_records().get(engine, []))
 
 
-def record_cost(engine: str, wall_s: float, steps: int, particles: int, np_ranks: int = 1) -> None:
-    """Store one measured run (its core-seconds = wall time x ranks)."""
-    if wall_s <= 0 or steps <= 0 or particles <= 0:
+def measure_phases(thermo, forces: dict[int, float], threshold: float | None) -> dict[str, float]:
+    """Loop seconds and steps of each phase of a run, from its thermo rows (``run``, ``step``, ``cpu``:
+    elapsed loop seconds, restarting at each run) and the servo wall's averaged normal stress at each
+    output step (``forces``: step -> Pa). ``threshold`` None: no servo load, all loose."""
+    out = {f"{p}_{q}": 0.0 for p in PHASES for q in ("steps", "s")}
+    loaded = False
+    for _, block in thermo.groupby("run", sort=True):
+        steps, cpu = block["step"].to_numpy(), block["cpu"].to_numpy(float)
+        for i in range(1, len(steps)):
+            if threshold is not None and not loaded:
+                loaded = forces.get(int(steps[i]), 0.0) >= threshold
+            phase = "loaded" if loaded else "loose"
+            out[f"{phase}_steps"] += int(steps[i] - steps[i - 1])
+            out[f"{phase}_s"] += max(0.0, float(cpu[i] - cpu[i - 1]))
+    return out
+
+
+def record_run(engine: str, wall_s: float, particles: int, phases: dict[str, float], np_ranks: int = 1) -> None:
+    """Store one measured run: its core-seconds (wall time x ranks) and its phases (measure_phases)."""
+    rec = {"core_s": wall_s * np_ranks, "particles": particles,
+           **{k: (v * np_ranks if k.endswith("_s") else v) for k, v in phases.items()}}
+    if not _good(rec):
         return
     recs = _records()
-    recs.setdefault(engine, []).append({"core_s": wall_s * np_ranks, "steps": steps, "particles": particles})
+    recs.setdefault(engine, []).append(rec)
     recs[engine] = recs[engine][-KEEP:]
     path = store_path()
     path.parent.mkdir(parents=True, exist_ok=True)

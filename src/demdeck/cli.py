@@ -65,7 +65,7 @@ def cmd_estimate(args) -> int:
     loaded = load_scene(args.scene, args.overrides)
     get(args.engine)
     model = load_model(args.engine)
-    est = estimate(loaded.scene, model.per_particle_step_s, model.per_step_s)
+    est = estimate(loaded.scene, model)
     problems = stability_problems(loaded.scene)
     data = est.as_dict() | {"engine": args.engine, "problems": problems}
     if args.json:
@@ -79,10 +79,12 @@ def cmd_estimate(args) -> int:
             ("Young's modulus used", f"{est.youngs_modulus_pa:.4g} Pa"),
             ("particles", f"{est.particles}"),
             ("steps", f"{est.steps} ({', '.join(f'{k} {v}' for k, v in est.stage_steps)})"),
+            ("phases", f"{est.loose_steps} loose (before the pack jams), {est.loaded_steps} loaded"),
             ("particle-steps", f"{est.particle_steps:.4g}"),
             ("predicted wall time", f"{est.predicted_wall_s:.3g} s on 1 core "
-                                    f"({est.cost_per_particle_step_s:.3g} s per particle-step + "
-                                    f"{est.cost_per_step_s:.3g} s per step; "
+                                    f"({est.cost_per_particle_step_loose_s:.3g} s per loose and "
+                                    f"{est.cost_per_particle_step_loaded_s:.3g} s per loaded particle-step, "
+                                    f"{est.cost_per_step_s:.3g} s per step, {est.startup_s:.3g} s start-up; "
                                     + (f"fitted to {model.records} measured runs)" if model.records
                                        else "built-in default until a run is measured)")),
         ]

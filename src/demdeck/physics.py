@@ -63,8 +63,12 @@ class Estimate:
     particles: int
     steps: int
     particle_steps: float
+    loose_steps: int            # before the pack jams under the servo platen (or no servo load at all)
+    loaded_steps: int           # the jammed pack under load
     cost_per_step_s: float
-    cost_per_particle_step_s: float
+    cost_per_particle_step_loose_s: float
+    cost_per_particle_step_loaded_s: float
+    startup_s: float
     predicted_wall_s: float
     youngs_modulus_pa: float
     stage_steps: tuple[tuple[str, int], ...]
@@ -78,6 +82,9 @@ class Estimate:
 #: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
 #: like the CI's (LIGGGHTS 3.8, ENGINES.md: 4.27 M particle-steps/s for a settled 5k bed).
 DEFAULT_COST_PER_PARTICLE_STEP_S = 1.0 / 4.27e6
+#: Packing fraction at which grains pushed by a servo platen jam and the load builds: on the proppant
+#: scene (inserted at 0.35) the platen stress passed 5 % of its 2000 psi target at 0.53 (0.554 once held).
+JAMMING_FRACTION = 0.53
 
 
 def particle_material(scene: Scene) -> Material:
@@ -200,19 +207,56 @@ def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
             for s in scene.stages]
 
 
-def estimate(scene: Scene, cost_per_particle_step_s: float = DEFAULT_COST_PER_PARTICLE_STEP_S,
-             cost_per_step_s: float = 0.0) -> Estimate:
-    """Closed-form numbers of a scene and its predicted wall time on one core (see calibration.py)."""
+def approach_steps(scene: Scene, dt: float) -> int:
+    """Steps the servo platen takes to compact the inserted grains until the pack jams and the load
+    builds: it closes the gap at its top speed until the packing fraction between the walls reaches
+    :data:`JAMMING_FRACTION`. 0 without a servo platen."""
+    servo = scene.walls.servo
+    if servo is None:
+        return 0
+    axis = AXES.index(next(m.axis for m in scene.walls.meshes if m.name == servo.mesh))
+    lo, hi = insertion_box(scene)
+    gap = hi[axis] - lo[axis]
+    solid = particle_count(scene) * mean_particle_volume(scene) / math.prod(h - l for l, h in zip(lo, hi))
+    travel = gap * max(0.0, 1.0 - solid / JAMMING_FRACTION)
+    return math.ceil(travel / (servo.vel_max_m_s * dt))
+
+
+def phase_steps(scene: Scene, dt: float) -> tuple[int, int]:
+    """(loose, loaded) steps: the stages before the first one with a closure stress and that stage's
+    approach (:func:`approach_steps`) are loose; the rest of the run holds a jammed, loaded pack, which
+    costs several times more per particle-step (more contacts, measured by calibration.py)."""
+    left = approach_steps(scene, dt)
+    loose = loaded = 0
+    started = False
+    for stage, (_, n) in zip(scene.stages, stage_steps(scene, dt)):
+        started = started or (scene.walls.servo is not None and stage.target_stress_pa is not None)
+        take = n if not started else min(n, left)
+        if started:
+            left -= take
+        loose += take
+        loaded += n - take
+    return loose, loaded
+
+
+def estimate(scene: Scene, model=None) -> Estimate:
+    """Closed-form numbers of a scene and its predicted wall time on one core, with the cost model
+    fitted to this machine's measured runs (calibration.CostModel; its built-in default without one)."""
+    if model is None:
+        from .calibration import DEFAULT as model
     dt, tr = timestep(scene)
     th, v = hertz_time(scene)
     st = stage_steps(scene, dt)
     n = particle_count(scene)
     steps = sum(s for _, s in st)
+    loose, loaded = phase_steps(scene, dt)
     return Estimate(
         rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
         steps_per_contact=th / dt, particles=n, steps=steps, particle_steps=float(n) * steps,
-        cost_per_step_s=cost_per_step_s, cost_per_particle_step_s=cost_per_particle_step_s,
-        predicted_wall_s=steps * (cost_per_step_s + n * cost_per_particle_step_s),
+        loose_steps=loose, loaded_steps=loaded, cost_per_step_s=model.per_step_s,
+        cost_per_particle_step_loose_s=model.per_particle_step_loose_s,
+        cost_per_particle_step_loaded_s=model.per_particle_step_loaded_s,
+        startup_s=model.startup(n), predicted_wall_s=model.predict(n, loose, loaded),
         youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
     )
 

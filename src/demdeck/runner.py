@@ -22,7 +22,7 @@ from pathlib import Path
 
 from . import __version__
 from .backends import Prepared
-from .calibration import record_cost
+from . import calibration
 from .errors import DemError, EngineFailed, EngineNotFound
 from .fsutil import write_bytes_atomic, write_json_atomic
 from .scene import AXES
@@ -266,10 +266,30 @@ def finish(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> RunRes
         res.salvaged = salvage(run_dir, manifest)  # a cut last row or dump is set aside, the rest is kept
     res.write(run_dir)
     if res.status == "completed":
-        record_cost(res.engine, wall, res.total_steps, res.particles, res.np)
+        record_cost(res, run_dir, manifest, wall)
     if res.status == "interrupted":
         raise KeyboardInterrupt
     return res
+
+
+def record_cost(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> None:
+    """Store what a completed run cost, phase by phase (calibration.py), from its thermo `cpu` column and
+    the servo wall's averaged stress; a run whose log or averages cannot be read is not recorded."""
+    from .parsers.log import read_thermo
+    from .tables import find_log, servo_stress
+
+    log = find_log(run_dir)
+    try:
+        thermo = read_thermo(log) if log is not None else None
+        stress = servo_stress(run_dir)
+    except (DemError, OSError, ValueError, KeyError):
+        return
+    if thermo is None or "cpu" not in thermo.columns:
+        return
+    targets = [s["target_stress_pa"] for s in manifest.get("stages", []) if s.get("target_stress_pa")]
+    threshold = calibration.LOADED_FRACTION * min(targets) if targets and stress else None
+    calibration.record_run(res.engine, wall, res.particles, calibration.measure_phases(thermo, stress, threshold),
+                           res.np)
 
 
 # ---------------------------------------------------------------- faults: signals, full disks, partial outputs

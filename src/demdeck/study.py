@@ -386,7 +386,7 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
         cases.append(Case(case_id=cid, scene_id=scene_id, engine=eng, params=params,
                           scene=scene.model_dump(mode="json"), base_dir=str(base_dir), timeout_s=case_timeout,
                           particles=est.particles, steps=est.steps, particle_steps=est.particle_steps,
-                          predicted_wall_s=models[eng].predict(est.particles, est.steps)))
+                          predicted_wall_s=models[eng].predict(est.particles, est.loose_steps, est.loaded_steps)))
     return Study(name=name, description=description, path=path.resolve(), text=text, axes=axes,
                  cases=tuple(cases), timeout_s=timeout, slurm=dict(slurm))
 

@@ -195,7 +195,7 @@ def _project(df: pd.DataFrame, name: str, suffixes: tuple[str, str, str], vec: n
     return total
 
 
-def _find_log(folder: Path) -> Path | None:
+def find_log(folder: Path) -> Path | None:
     for d in (folder, folder.parent):
         for n in _LOG_NAMES:
             if (d / n).is_file():
@@ -325,6 +325,23 @@ def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd
     return _finish(frames, [w["name"] for w in m["walls"]])
 
 
+def servo_stress(run_dir: str | os.PathLike) -> dict[int, float]:
+    """The servo wall's averaged normal stress (Pa) at each output step, from the averages file alone
+    (what the cost model needs at the end of a run: no dumps read). Empty without a servo wall."""
+    run_dir = Path(run_dir)
+    m = _load_manifest(run_dir / "outputs.json")
+    av = m.get("averages")
+    servo = [w for w in m["walls"] if w.get("kind") == "servo"]
+    if av is None or not servo:
+        return {}
+    avg = read_avetime(run_dir / av["file"], av["columns"])
+    n_in = np.asarray(servo[0]["inward_normal"], dtype=np.float64)
+    f = _project(avg, servo[0]["name"], (".fx", ".fy", ".fz"), n_in / np.linalg.norm(n_in))
+    if f is None:
+        return {}
+    return dict(zip(avg["step"].tolist(), (-f / float(servo[0]["area_m2"])).tolist()))
+
+
 def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
     folders = [run_dir] + ([run_dir / "post"] if (run_dir / "post").is_dir() else [])
     vtk: dict[str, list] = {}
@@ -345,7 +362,7 @@ def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
                                   "here or in post/")
 
     log: Log | None = None
-    lpath = _find_log(run_dir)
+    lpath = find_log(run_dir)
     if lpath is not None:
         log = read_log(lpath, allow_truncated=True)
     if dt_arg is not None:
