@@ -1,4 +1,4 @@
-"""Plates generated with trimesh, shipped meshes, and checks of user STL files."""
+"""Generated plates (the same bytes trimesh writes), shipped meshes, and checks of user STL files."""
 
 from __future__ import annotations
 
@@ -30,6 +30,24 @@ def test_generated_plates_fit_between_the_side_walls():
     mesh = trimesh.load(io.BytesIO(walls["upper"].stl), file_type="stl", process=False)
     assert np.allclose(mesh.face_normals, [0, 0, -1])
     assert np.allclose(mesh.bounds, [[-0.001, -0.001, 0.004], [0.001, 0.001, 0.004]])
+
+
+@pytest.mark.parametrize("study, overrides", [
+    ("smoke.toml", []), ("proppant_compression.toml", []),
+    ("smoke.toml", ['walls.meshes=[{name="lower", axis="z", position_m=0.0001, cells_per_side=7}, '
+                    '{name="upper", axis="z", position_m=0.0019}]'])])
+def test_generated_plates_are_what_trimesh_writes(study, overrides):
+    """meshes.Triangles repeats trimesh's arithmetic (normals, areas) and export_stl_ascii byte for byte, so
+    that render need not import trimesh; every facet's normal points into the pack."""
+    from demdeck.meshes import plate
+
+    loaded = load_scene(STUDIES / study, overrides)
+    for spec, wall in zip(loaded.scene.walls.meshes, wall_meshes(loaded)):
+        ours = plate(loaded.scene, spec)
+        tm = trimesh.Trimesh(ours.vertices, ours.faces, process=False)
+        assert trimesh.exchange.stl.export_stl_ascii(tm).encode() == wall.stl
+        assert float(np.abs(tm.face_normals[:, "xyz".index(spec.axis)]) @ tm.area_faces) == wall.area_m2
+        assert np.allclose(tm.face_normals @ np.array(wall.inward_normal), 1.0, rtol=0, atol=1e-12)
 
 
 def test_shipped_meshes_match_their_manifest():

@@ -1,17 +1,31 @@
 """demdeck: typed granular scenes -> LIGGGHTS/LAMMPS decks -> runs -> stress tables."""
 
-import ctypes as _ctypes
 import sys as _sys
-from pathlib import Path as _Path
 
 __version__ = "0.1.0"
 
-# `import lammps` (the PyPI wheel) needs the mpich wheel's libmpi.so.12 from this environment's lib/,
-# which the loader does not search: loading it here by absolute path makes `import demdeck; import
-# lammps` just work (demdeck.lammps_module.load() does the same with more searching and clear errors).
-_LIBMPI = _Path(_sys.prefix) / "lib" / "libmpi.so.12"
-if _LIBMPI.is_file():
-    try:
-        _ctypes.CDLL(str(_LIBMPI), mode=_ctypes.RTLD_GLOBAL)
-    except OSError:  # a broken install: `demdeck doctor` and the LAMMPS runner say what is wrong
-        pass
+
+class _LibmpiBeforeLammps:
+    """`import lammps` (the PyPI wheel) needs the mpich wheel's libmpi.so.12 from this environment's
+    lib/, which the loader does not search. This import hook loads it by absolute path the first time
+    `lammps` is imported after `import demdeck` (so `import demdeck; import lammps` just works) and
+    costs nothing to commands that never touch LAMMPS. demdeck.lammps_module.load() does the same with
+    more searching and clear errors."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "lammps":
+            _sys.meta_path.remove(self)
+            import ctypes
+            from pathlib import Path
+
+            lib = Path(_sys.prefix) / "lib" / "libmpi.so.12"
+            if lib.is_file():
+                try:
+                    ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+                except OSError:  # a broken install: `demdeck doctor` and the LAMMPS runner say what is wrong
+                    pass
+        return None  # the normal finders import the module
+
+
+if not any(isinstance(f, _LibmpiBeforeLammps) for f in _sys.meta_path):
+    _sys.meta_path.insert(0, _LibmpiBeforeLammps())
