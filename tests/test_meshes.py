@@ -46,7 +46,8 @@ def test_generated_plates_are_what_trimesh_writes(study, overrides):
         ours = plate(loaded.scene, spec)
         tm = trimesh.Trimesh(ours.vertices, ours.faces, process=False)
         assert trimesh.exchange.stl.export_stl_ascii(tm).encode() == wall.stl
-        assert float(np.abs(tm.face_normals[:, "xyz".index(spec.axis)]) @ tm.area_faces) == wall.area_m2
+        assert wall.area_m2 == pytest.approx(float(np.abs(tm.face_normals[:, "xyz".index(spec.axis)]) @ tm.area_faces),
+                                             rel=1e-15)
         assert np.allclose(tm.face_normals @ np.array(wall.inward_normal), 1.0, rtol=0, atol=1e-12)
 
 

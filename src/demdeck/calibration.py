@@ -28,8 +28,6 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .fsutil import write_json_atomic
 from .physics import DEFAULT_COST_PER_PARTICLE_STEP_S
 
@@ -82,9 +80,11 @@ def _records() -> dict[str, list[dict]]:
     return {engine: [r for r in recs if _good(r)] for engine, recs in data.items() if isinstance(recs, list)}
 
 
-def _nnls(a: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _nnls(a, y):
     """Non-negative least squares of a few unknowns: the best of the unconstrained solutions on every
     subset of the columns that comes out non-negative (exact for a handful of columns)."""
+    import numpy as np
+
     best, best_res = np.zeros(a.shape[1]), float(np.sum(y ** 2))
     for keep in itertools.product((False, True), repeat=a.shape[1]):
         cols = np.flatnonzero(keep)
@@ -102,6 +102,8 @@ def _nnls(a: np.ndarray, y: np.ndarray) -> np.ndarray:
 def fit(records: list[dict]) -> CostModel:
     if not records:
         return DEFAULT
+    import numpy as np  # here, not at the top: `demdeck render` imports this module and needs no numpy
+
     sizes = {r["particles"] for r in records}
     rows, ys = [], []
     for r in records:

@@ -8,7 +8,9 @@ a string with a space, newline, `&`, `$`, `#` or quote in it, stops rendering wi
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,9 +59,13 @@ def _words(values) -> str:
     return " ".join(_finalize(v) for v in values)
 
 
+@functools.lru_cache(maxsize=None)
 def environment(engine: str) -> jinja2.Environment:
+    """One environment per engine and process (templates compile once, then come from Jinja's cache;
+    a fresh process reads them compiled from Jinja's bytecode cache, keyed by each template's source)."""
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(TEMPLATES / engine)),
+        bytecode_cache=_bytecode_cache(),
         undefined=jinja2.StrictUndefined,
         finalize=_finalize,
         autoescape=False,
@@ -69,6 +75,15 @@ def environment(engine: str) -> jinja2.Environment:
     )
     env.filters["words"] = Words
     return env
+
+
+def _bytecode_cache() -> jinja2.BytecodeCache | None:
+    folder = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "demdeck" / "jinja"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only home: compile every time
+        return None
+    return jinja2.FileSystemBytecodeCache(str(folder))
 
 
 class Words(Word):

@@ -5,10 +5,10 @@ between the scene's side planes (or the domain, inset by 1 %), with normals poin
 User STLs are read with trimesh, converted to metres, and must be non-degenerate and lie inside the
 domain; the file written into the run directory is always a fresh ASCII STL in metres.
 
-A plate's grid, normals, areas and ASCII STL are computed here with numpy in exactly trimesh's
+A plate's grid, normals, areas and ASCII STL are computed here in exactly trimesh's
 arithmetic and layout (``trimesh.triangles.normals``/``area``, ``export_stl_ascii``; tests/test_meshes.py
-checks byte equality against trimesh), because importing trimesh costs ~0.1 s, a third of `demdeck
-render`'s budget; trimesh is imported only to read a user STL. (Doing it here also mended a fault of
+checks byte equality against trimesh) in plain Python, because importing trimesh (~0.1 s) and numpy
+(~0.07 s) would take half of `demdeck render`'s 0.3 s budget; trimesh is imported only to read a user STL. (Doing it here also mended a fault of
 trimesh 4's ``Trimesh.invert`` on a mesh whose normals were cached: the winding flips but the cached
 normals do not, so the plates written before pointed their facet normals out of the pack.)
 """
@@ -16,10 +16,9 @@ normals do not, so the plates written before pointed their facet normals out of 
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
 
 from .errors import SceneError
 from .scene import AXES, LoadedScene, MeshSpec, Scene
@@ -67,70 +66,89 @@ def _inward(scene: Scene, axis: str, position: float) -> tuple[float, float, flo
     return tuple(n)
 
 
+Vec = tuple[float, float, float]
+
+
 @dataclass(frozen=True)
 class Triangles:
-    """A triangle mesh as trimesh holds it: vertices (n, 3), faces (m, 3), unit face normals (m, 3)."""
+    """A triangle mesh: vertices, faces (vertex indices, counter-clockwise seen from the normal's side)
+    and unit face normals, as Python tuples (a plate needs no numpy)."""
 
-    vertices: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray
+    vertices: tuple[Vec, ...]
+    faces: tuple[tuple[int, int, int], ...]
+    normals: tuple[Vec, ...]
 
     @classmethod
-    def of(cls, vertices: np.ndarray, faces: np.ndarray) -> Triangles:
-        return cls(vertices, faces, _unit(_crosses(vertices[faces])))
+    def of(cls, vertices, faces) -> Triangles:
+        vertices, faces = tuple(map(tuple, vertices)), tuple(map(tuple, faces))
+        return cls(vertices, faces, tuple(_unit(c) for c in _crosses(vertices, faces)))
 
     def inverted(self) -> Triangles:
         """Winding reversed, normals recomputed from it."""
-        return Triangles.of(self.vertices, np.ascontiguousarray(np.fliplr(self.faces)))
+        return Triangles.of(self.vertices, [f[::-1] for f in self.faces])
 
     @property
-    def areas(self) -> np.ndarray:
-        return np.sqrt((_crosses(self.vertices[self.faces]) ** 2).sum(axis=1)) / 2.0
+    def areas(self) -> list[float]:
+        return [math.sqrt(c[0] ** 2 + c[1] ** 2 + c[2] ** 2) / 2.0 for c in _crosses(self.vertices, self.faces)]
 
     def ascii_stl(self) -> bytes:
         """The ASCII STL trimesh's ``export_stl_ascii`` writes for this mesh (no solid name)."""
-        blob = np.zeros((len(self.faces), 4, 3))
-        blob[:, 0, :] = self.normals
-        blob[:, 1:, :] = self.vertices[self.faces]
+        v = self.vertices
         facet = "facet normal {} {} {}\nouter loop\nvertex {} {} {}\nvertex {} {} {}\nvertex {} {} {}\nendloop\nendfacet\n"
-        return "\n".join(["solid ", (facet * len(self.faces)).format(*blob.reshape(-1)), "endsolid\n"]).encode()
+        body = "".join(facet.format(*n, *v[a], *v[b], *v[c]) for n, (a, b, c) in zip(self.normals, self.faces))
+        return "\n".join(["solid ", body, "endsolid\n"]).encode()
 
 
-def _crosses(tri: np.ndarray) -> np.ndarray:
-    vectors = tri[:, 1:, :] - tri[:, :2, :]
-    return np.cross(vectors[:, 0], vectors[:, 1])
+def _crosses(vertices, faces) -> list[Vec]:
+    """Cross products of the edges (v1 - v0) x (v2 - v1), in numpy's (and trimesh's) order of operations."""
+    out = []
+    for a, b, c in faces:
+        p, q, r = vertices[a], vertices[b], vertices[c]
+        e = (q[0] - p[0], q[1] - p[1], q[2] - p[2])
+        f = (r[0] - q[0], r[1] - q[1], r[2] - q[2])
+        out.append((e[1] * f[2] - e[2] * f[1], e[2] * f[0] - e[0] * f[2], e[0] * f[1] - e[1] * f[0]))
+    return out
 
 
-def _unit(vectors: np.ndarray) -> np.ndarray:
-    norm = np.sqrt(np.dot(vectors * vectors, [1.0] * vectors.shape[1]))
-    return vectors * (norm ** -1).reshape((-1, 1))
+def _unit(c: Vec) -> Vec:
+    inv = 1.0 / math.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])  # numpy's norm ** -1 is a reciprocal
+    return (c[0] * inv, c[1] * inv, c[2] * inv)
 
 
-def plate_grid(scene: Scene, spec: MeshSpec) -> tuple[np.ndarray, np.ndarray]:
+def _linspace(a: float, b: float, n: int) -> list[float]:
+    """numpy.linspace(a, b, n + 1): a + i * step, the last point exactly b."""
+    step = (b - a) / n
+    return [i * step + a for i in range(n)] + [b]
+
+
+def plate_grid(scene: Scene, spec: MeshSpec) -> tuple[list[list[float]], list[list[int]]]:
     """Vertices and faces of a generated plate, before its normals are turned into the pack."""
     i = AXES.index(spec.axis)
     others = [j for j in range(3) if j != i]
     (a0, a1), (b0, b1) = plate_extent(scene, spec.axis)
     n = spec.cells_per_side
-    us, vs = np.linspace(a0, a1, n + 1), np.linspace(b0, b1, n + 1)
-    verts = np.zeros(((n + 1) ** 2, 3))
-    for k, (u, v) in enumerate((u, v) for u in us for v in vs):
-        verts[k, i], verts[k, others[0]], verts[k, others[1]] = spec.position_m, u, v
+    verts = []
+    for u in _linspace(a0, a1, n):
+        for v in _linspace(b0, b1, n):
+            vert = [0.0, 0.0, 0.0]
+            vert[i], vert[others[0]], vert[others[1]] = spec.position_m, u, v
+            verts.append(vert)
     faces = []
     for p in range(n):
         for q in range(n):
             a, b, c, d = p * (n + 1) + q, (p + 1) * (n + 1) + q, (p + 1) * (n + 1) + q + 1, p * (n + 1) + q + 1
             faces += [[a, b, c], [a, c, d]]
-    return verts, np.array(faces, dtype=np.int64)
+    return verts, faces
 
 
 def plate(scene: Scene, spec: MeshSpec) -> Triangles:
     mesh = Triangles.of(*plate_grid(scene, spec))
-    want = np.array(_inward(scene, spec.axis, spec.position_m))
-    return mesh.inverted() if float(mesh.normals[0] @ want) < 0 else mesh
+    want = _inward(scene, spec.axis, spec.position_m)
+    return mesh.inverted() if sum(a * b for a, b in zip(mesh.normals[0], want)) < 0 else mesh
 
 
 def load_user_stl(path: Path, spec: MeshSpec, scene: Scene) -> Triangles:
+    import numpy as np
     import trimesh
 
     where = f"walls.meshes '{spec.name}'.file ({path})"
@@ -153,7 +171,8 @@ def load_user_stl(path: Path, spec: MeshSpec, scene: Scene) -> Triangles:
                 if size > 10 * max(scene.domain.size_m) or size < 0.1 * min(scene.domain.size_m) else "")
         raise SceneError(f"{where} must lie strictly inside the domain {tuple(lo)} to {tuple(hi)} m "
                          f"(its bounds are {tuple(vmin.round(9))} to {tuple(vmax.round(9))} m){hint}")
-    return Triangles(np.asarray(mesh.vertices), np.asarray(mesh.faces), np.asarray(mesh.face_normals))
+    return Triangles(tuple(map(tuple, mesh.vertices.tolist())), tuple(map(tuple, mesh.faces.tolist())),
+                     tuple(map(tuple, mesh.face_normals.tolist())))
 
 
 def wall_meshes(loaded: LoadedScene) -> list[WallMesh]:
@@ -163,12 +182,10 @@ def wall_meshes(loaded: LoadedScene) -> list[WallMesh]:
         path = loaded.mesh_path(spec)
         mesh = plate(scene, spec) if path is None else load_user_stl(path, spec, scene)
         i = AXES.index(spec.axis)
-        axis_vec = np.zeros(3)
-        axis_vec[i] = 1.0
-        area = float(np.abs(mesh.normals @ axis_vec) @ mesh.areas)
+        area = math.fsum(abs(n[i]) * a for n, a in zip(mesh.normals, mesh.areas))
         if area <= 0:
             raise SceneError(f"walls.meshes '{spec.name}' has no area facing its axis {spec.axis}")
-        centre = tuple(round(float(c), 12) + 0.0 for c in mesh.vertices.mean(axis=0))
+        centre = tuple(round(math.fsum(v[k] for v in mesh.vertices) / len(mesh.vertices), 12) + 0.0 for k in range(3))
         stl = mesh.ascii_stl()
         out.append(WallMesh(spec.name, spec.axis, stl, area, centre,
                             _inward(scene, spec.axis, centre[i]), hashlib.sha256(stl).hexdigest()))
