@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from demdeck.errors import SceneError
@@ -50,6 +52,14 @@ def test_override_applies_and_changes_id():
     assert b.material.proppant == "ceramic"
     assert a.scene_id() != b.scene_id()
     assert a.scene_id() == load_scene(SMOKE).scene.scene_id()
+
+
+def test_negative_zero_is_zero():
+    """-0.0 and 0.0 are one value: the same scene id and the same deck (no "-0" in it)."""
+    a = load_scene(SMOKE, ["gravity_m_s2=[0.0, 0.0, -9.81]"]).scene
+    b = load_scene(SMOKE, ["gravity_m_s2=[-0.0, -0.0, -9.81]"]).scene
+    assert b.gravity_m_s2 == (0.0, 0.0, -9.81) and math.copysign(1.0, b.gravity_m_s2[0]) == 1.0
+    assert a.scene_id() == b.scene_id()
 
 
 def test_scene_error_is_one_sentence():

@@ -34,7 +34,7 @@ def _bounded(lo: float | None, hi: float | None, unit: str, *, lo_open: bool = F
         bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
         if bad_lo or bad_hi:
             raise ValueError(f"must be{_range_text(lo, hi, unit, lo_open, hi_open)} (got {v:g})")
-        return float(v)
+        return float(v) + 0.0  # -0.0 becomes 0.0: one scene, one id, one deck
 
     return AfterValidator(check)
 
