@@ -458,6 +458,25 @@ def test_budget_matches_what_the_engine_wrote(reference):
         assert abs(est[k] - v) <= 0.35 * v, (k, est[k], v)
 
 
+@pytest.mark.engine
+def test_lammps_dump_budget_is_an_upper_bound_of_what_the_engine_wrote(tmp_path):
+    """LAMMPS particle dumps and the trajectory are text rows of %.15g numbers: the estimate takes every
+    number at full length (an upper bound: zeros and round values print short), so a run never writes
+    more than estimated and not less than half of it."""
+    sets = ["outputs.particles_vtk_every_steps=10000", "outputs.particles_text_every_steps=20000"]
+    prepared = prepare(load_scene(SMOKE, sets), "lammps")
+    est = {w: b for w, _, b in budget.output_bytes(prepared.scene, prepared.meshes, "lammps").items}
+    out = tmp_path / "run"
+    proc = subprocess.run([*DEMDECK, "run", str(SMOKE), "--engine", "lammps", "--out", str(out), "--quiet",
+                           *(a for kv in sets for a in ("--set", kv))], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    real = {"particle dumps": sum(p.stat().st_size for p in (out / "post").glob("particles_*.txt")),
+            "trajectory": (out / "post/trajectory.txt").stat().st_size,
+            "averages": (out / "post/wall_forces.txt").stat().st_size}
+    for k, v in real.items():
+        assert 0.5 * est[k] <= v <= est[k] * (1.35 if k == "averages" else 1.0), (k, est[k], v)
+
+
 def test_budget_refuses_a_scene_that_would_fill_the_disk():
     """Particle dumps every 10 steps of the proppant scene: about 2.6 GB, above the 2 GB default."""
     heavy = ["outputs.particles_vtk_every_steps=10"]

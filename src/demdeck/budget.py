@@ -19,7 +19,9 @@ studies/smoke.toml; tests/test_faults.py re-checks them against the real files),
 | log + screen, per thermo row                   | 2 x 55 (fixed 9 KB)                             |
 
 LAMMPS backend: no VTK or STL dump (not written); particles as text (`dump custom`, `%.15g`): 200 +
-290 per particle. Estimates, not bounds: `%g` numbers vary in length by a few bytes.
+290 per particle, every number at full length: an upper bound (the smoke run writes 0.55-0.65 of it,
+zeros and round values print short; tests/test_faults.py). The rest are estimates, not bounds: `%g`
+numbers vary in length by a few bytes.
 """
 
 from __future__ import annotations
