@@ -1,11 +1,22 @@
-"""`demdeck tradeoff` logic: errors against the most accurate setting and the cheapest one within tolerance
-(the engine runs are replaced by a table here; the published curves are in docs/tradeoff.md)."""
+"""`demdeck tradeoff`: errors against the most accurate setting and the cheapest one within tolerance, the
+optional features' paired costs (engine runs replaced by tables where only the arithmetic is tested), the
+feature variants' decks."""
 
 from __future__ import annotations
 
+
+import pandas as pd
 import pytest
 
+from conftest import STUDIES
 from demdeck import tradeoff
+from demdeck.backends import prepare
+from demdeck.cli import main
+from demdeck.scene import load_scene
+
+#: the smoke scene cut to a few hundred steps, without platen dumps (the features' baseline has none)
+TINY = ['stages=[{name="fill", steps=100}, {name="load", steps=400, closure_stress_psi=2000}]',
+        "outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0"]
 
 
 def test_errors_against_the_most_accurate_and_the_cheapest_within_tol(monkeypatch, tmp_path):
@@ -27,11 +38,70 @@ def test_errors_against_the_most_accurate_and_the_cheapest_within_tol(monkeypatc
     assert path.stat().st_size > 1000
 
 
+def test_a_refused_setting_is_a_row_with_its_reason(tmp_path):
+    """0.8 T_R is refused up front for a loaded pack (physics.DENSE_PACK_MAX_FRACTION): no engine starts."""
+    row = tradeoff.run_setting(STUDIES / "smoke.toml", "rayleigh_fraction", 0.8, "liggghts", TINY, tmp_path)
+    assert row["status"] == "refused" and "too long for a loaded, dense pack" in row["reason"]
+    df = pd.DataFrame([row])
+    assert tradeoff.notes(df, "value") == [f"0.8: refused: {row['reason']}"]
+    assert tradeoff.cheapest(df, 0.01) is None
+
+
+def test_features_pair_each_variant_with_the_baseline_of_its_round(monkeypatch, tmp_path):
+    walls = iter([10.0, 12.0, 11.0,  20.0, 22.0, 30.0,  10.0, 13.0, 10.0])   # rounds: baseline, a, b
+    calls = []
+
+    def run_case(scene, overrides, engine, run_dir):
+        calls.append(run_dir.name)
+        extra = [o for o in overrides if o.startswith("x=")]
+        return {"status": "completed", "wall_s": next(walls), "dump_bytes": 100 * len(extra),
+                "stress_pa": 100.0 + len(extra), "strain": 0.3, "packing_fraction": 0.6}
+
+    monkeypatch.setattr(tradeoff, "run_case", run_case)
+    df = tradeoff.run_features(tmp_path / "s.toml", {"a": ["x=1"], "baseline": [], "b": ["y=2"]}, "liggghts",
+                               tmp_path, repeat=3)
+    assert calls == ["features_baseline", "features_a", "features_b"] * 3    # one at a time, baseline first
+    rows = df.set_index("variant")
+    assert rows.loc["a", "cost_ratio"] == pytest.approx(1.2)                 # median of 1.2, 1.1, 1.3
+    assert (rows.loc["a", "ratio_min"], rows.loc["a", "ratio_max"]) == pytest.approx((1.1, 1.3))
+    assert rows.loc["b", "cost_ratio"] == pytest.approx(1.1)                 # median of 1.1, 1.5, 1.0
+    assert rows.loc["baseline", "cost_ratio"] == 1.0 and (rows["pairs"] == 3).all()
+    assert rows.loc["a", "change_stress_pa"] == pytest.approx(0.01) and rows.loc["b", "change_stress_pa"] == 0
+    assert set(tradeoff.FEATURE_COLUMNS) <= set(df.columns)
+    assert tradeoff.features_figure(df, tmp_path / "f.png", "t").stat().st_size > 1000
+
+
+def test_each_feature_variant_switches_on_its_feature_and_the_baseline_none():
+    variants = tradeoff.feature_variants(dump_every=(1000, 100))
+    decks = {n: prepare(load_scene(STUDIES / "smoke.toml", [*TINY, *ov]), "liggghts").deck
+             for n, ov in variants.items()}
+    text = {n: d.files[d.main] for n, d in decks.items()}
+    feature = {"rolling_friction": ["rolling_friction cdt", "coefficientRollingFriction"],
+               "cohesion": ["cohesion sjkr", "cohesionEnergyDensity"],
+               "particles_vtk_1000": ["dump particles all custom/vtk 1000 "],
+               "particles_vtk_100": ["dump particles all custom/vtk 100 "]}
+    assert set(variants) == {"baseline", *feature}
+    for name, needles in feature.items():
+        for needle in needles:
+            assert needle in text[name], (name, needle)
+            assert [n for n in text if needle in text[n]] == [name], needle
+    assert "custom/vtk" not in text["baseline"]
+
+
 def test_tradeoff_is_a_cli_command():
     from demdeck.cli import build_parser
 
     args = build_parser().parse_args(["tradeoff", "x.toml", "--knob", "softening", "--values", "1", "10"])
-    assert args.knob == "softening" and args.values == [1.0, 10.0] and args.tol == 0.01
+    assert args.knob == "softening" and args.values == [1.0, 10.0] and args.tol == 0.01 and not args.features
     assert isinstance(tradeoff.KNOBS["softening"][1], list)
-    with pytest.raises(SystemExit):
-        build_parser().parse_args(["tradeoff", "x.toml", "--knob", "nope"])
+    args = build_parser().parse_args(["tradeoff", "x.toml", "--features", "--dump-every", "500", "--repeat", "2"])
+    assert args.features and args.knob is None and args.dump_every == [500] and args.repeat == 2
+    assert (args.rolling_friction, args.cohesion) == (tradeoff.ROLLING_FRICTION, tradeoff.COHESION_J_M3)
+    for bad in (["--knob", "nope"], ["--knob", "softening", "--features"], []):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["tradeoff", "x.toml", *bad])
+
+
+def test_features_refuse_concurrent_runs(tmp_path, capsys):
+    assert main(["tradeoff", str(STUDIES / "smoke.toml"), "--features", "--jobs", "2", "--out", str(tmp_path)]) == 1
+    assert "one setting at a time" in capsys.readouterr().err

@@ -1,19 +1,34 @@
-"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening`: speed versus accuracy, measured.
+"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening` or `--features`: speed versus accuracy, measured.
 
-Runs one scene at several settings of a cost knob (the time step as a fraction of T_R, or the Young's
-modulus softening factor) and reports, per setting: wall time, steps, and the relative error of what
-users report at the end of the run - the servo platen's averaged normal stress, the wall strain (platen
-travel over the starting gap) and the packing fraction between the platens - against the most accurate
-setting (the smallest fraction, or softening 1). Writes a table (CSV + Markdown) and a figure (error
-versus wall time) and names the cheapest setting within the tolerance.
+`--knob` runs one scene at several settings of a cost knob (the time step as a fraction of T_R, or the
+Young's modulus softening factor) and reports, per setting: wall time, steps, and the relative error of
+what users report at the end of the run - the servo platen's averaged normal stress, the wall strain
+(platen travel over the starting gap) and the packing fraction between the platens - against the most
+accurate setting (the smallest fraction, or softening 1). Writes a table (CSV + Markdown) and a figure
+(error versus wall time) and names the cheapest setting within the tolerance. A setting demdeck refuses
+before it starts (e.g. a time step too long for a loaded pack) is a row with status `refused` and the
+reason.
+
+`--features` measures what each optional feature costs and changes: the scene as given (the baseline)
+and, one at a time, variants with one feature switched on - rolling friction (contact.rolling_friction),
+cohesion (contact.cohesion_energy_density_j_m3), particle VTK dumps at a few intervals
+(outputs.particles_vtk_every_steps). Wall times are paired because machines are noisy: each of
+`--repeat` rounds runs the baseline, then every variant, never two runs at once; a variant's cost is
+the median over the rounds of its wall time over that round's baseline's. Reported per variant: that
+ratio and its range, the bytes the run wrote under post/, and the change of the three quantities
+against the baseline. Writes a table (CSV + Markdown) and a bar figure (cost and change).
 """
 
 from __future__ import annotations
 
 import math
+import statistics
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from .budget import _size
+from .errors import DemError, SceneError, UnsupportedFeature
 
 if TYPE_CHECKING:  # pandas is imported where it is used: `demdeck --help` stays fast
     import pandas as pd
@@ -21,6 +36,18 @@ if TYPE_CHECKING:  # pandas is imported where it is used: `demdeck --help` stays
 KNOBS = {"rayleigh_fraction": ("timestep.rayleigh_fraction", [0.05, 0.1, 0.2, 0.4, 0.8, 1.0]),
          "softening": ("material.softening", [1.0, 10.0, 100.0, 1000.0])}
 QUANTITIES = ("stress_pa", "strain", "packing_fraction")
+#: `--features` defaults: a rolling friction coefficient in the range used for sand (0.1-0.3), a cohesion
+#: energy density of LIGGGHTS' simplified JKR model (an assumed moist-powder value, not calibrated), and
+#: the particle VTK intervals
+ROLLING_FRICTION, COHESION_J_M3, DUMP_EVERY, REPEAT = 0.2, 1e5, (1000, 100), 3
+BASELINE = "baseline"
+KNOB_COLUMNS = ["value", "status", "wall_s", "steps", "stress_pa", "strain", "packing_fraction",
+                "err_stress_pa", "err_strain", "err_packing_fraction"]
+FEATURE_COLUMNS = ["variant", "setting", "status", "wall_s", "cost_ratio", "ratio_min", "ratio_max", "pairs",
+                   "dump_bytes", "stress_pa", "strain", "packing_fraction", "change_stress_pa", "change_strain",
+                   "change_packing_fraction"]
+#: columns that count (steps, bytes): whole numbers in the tables, also where a missing value made them floats
+COUNTS = {"steps", "steps_completed", "particles", "pairs", "dump_bytes"}
 
 
 def _measure(run_dir: Path, prepared) -> dict:
@@ -47,21 +74,42 @@ def _measure(run_dir: Path, prepared) -> dict:
             "packing_fraction": solid / (mesh.area_m2 * height)}
 
 
-def run_setting(scene_path: Path, knob: str, value: float, engine: str, overrides: list[str], out: Path) -> dict:
+def run_case(scene_path: Path, overrides: list[str], engine: str, run_dir: Path) -> dict:
+    """One run of the scene with `overrides` in `run_dir`: status, wall time, steps, bytes written under
+    post/ and, if it completed, the measured quantities. A scene demdeck refuses before it starts is
+    status `refused` with the reason; a mistyped override is an error."""
     from .backends import prepare
     from .runner import runner_for, write_run_dir
     from .scene import load_scene
 
-    key = KNOBS[knob][0]
-    prepared = prepare(load_scene(scene_path, [*overrides, f"{key}={value!r}"]), engine)
-    run_dir = write_run_dir(prepared, out / f"{knob}_{value:g}", overwrite=True)
+    loaded = load_scene(scene_path, overrides)
+    try:
+        prepared = prepare(loaded, engine)
+    except (SceneError, UnsupportedFeature) as exc:
+        return {"status": "refused", "reason": str(exc)}
+    run_dir = write_run_dir(prepared, run_dir, overwrite=True)
     res = runner_for(engine).run(run_dir, prepared, progress=False)
-    row = {"knob": knob, "value": value, "status": res.status, "wall_s": res.wall_s,
-           "steps": res.total_steps, "dt_s": prepared.deck.manifest["dt_s"],
-           "particles": res.particles}
+    row = {"status": res.status, "reason": res.reason, "wall_s": res.wall_s, "steps": res.total_steps,
+           "steps_completed": res.steps_completed, "dt_s": prepared.deck.manifest["dt_s"],
+           "particles": res.particles,
+           "dump_bytes": sum(p.stat().st_size for p in (run_dir / "post").rglob("*") if p.is_file())}
     if res.status == "completed":
         row |= _measure(run_dir, prepared)
     return row
+
+
+def run_setting(scene_path: Path, knob: str, value: float, engine: str, overrides: list[str], out: Path) -> dict:
+    key = KNOBS[knob][0]
+    return {"knob": knob, "value": value} | run_case(scene_path, [*overrides, f"{key}={value!r}"], engine,
+                                                     out / f"{knob}_{value:g}")
+
+
+def cheapest(df: pd.DataFrame, tol: float) -> dict | None:
+    """The completed setting of least wall time whose errors are all within `tol`; None if there is none."""
+    if "max_err" not in df:
+        return None
+    within = df[(df["status"] == "completed") & (df["max_err"] <= tol)]
+    return within.sort_values("wall_s").iloc[0].to_dict() if not within.empty else None
 
 
 def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, out: Path,
@@ -81,18 +129,68 @@ def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, ou
     for q in QUANTITIES:
         df[f"err_{q}"] = (df[q] - ref[q]).abs() / abs(ref[q]) if q in df else math.nan
     df["max_err"] = df[[f"err_{q}" for q in QUANTITIES]].max(axis=1)
-    within = df[(df["status"] == "completed") & (df["max_err"] <= tol)]
-    best = within.sort_values("wall_s").iloc[0].to_dict() if not within.empty else None
-    return df, best
+    return df, cheapest(df, tol)
 
 
-def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
+def feature_variants(rolling_friction: float = ROLLING_FRICTION, cohesion_j_m3: float = COHESION_J_M3,
+                     dump_every: tuple[int, ...] = DUMP_EVERY) -> dict[str, list[str]]:
+    """Variant name -> the overrides that switch one optional feature on (the baseline: none)."""
+    variants = {BASELINE: [], "rolling_friction": [f"contact.rolling_friction={rolling_friction!r}"],
+                "cohesion": [f"contact.cohesion_energy_density_j_m3={cohesion_j_m3!r}"]}
+    variants |= {f"particles_vtk_{n}": [f"outputs.particles_vtk_every_steps={int(n)}"] for n in dump_every}
+    return variants
+
+
+def run_features(scene_path: Path, variants: dict[str, list[str]], engine: str, out: Path,
+                 overrides: list[str] = (), repeat: int = REPEAT) -> pd.DataFrame:
+    """`repeat` rounds of the baseline and then each variant, one run at a time; one row per variant."""
+    if BASELINE not in variants:
+        raise ValueError(f"feature variants need a '{BASELINE}'")
+    names = [BASELINE, *(n for n in variants if n != BASELINE)]
+    runs = {n: [] for n in names}
+    for _ in range(max(1, repeat)):
+        for n in names:
+            runs[n].append(run_case(Path(scene_path), [*overrides, *variants[n]], engine,
+                                    Path(out) / f"features_{n}"))
+    rows = []
+    for n in names:
+        done = [r for r in runs[n] if r["status"] == "completed"]
+        ratios = [r["wall_s"] / b["wall_s"] for r, b in zip(runs[n], runs[BASELINE])
+                  if r["status"] == b["status"] == "completed"]
+        row = {"variant": n, "setting": " ".join(variants[n]) or "(the scene as given)"}
+        row |= done[0] if done else runs[n][-1]        # one rank: every repeat computes the same numbers
+        row |= {"wall_s": statistics.median(r["wall_s"] for r in done) if done else math.nan,
+                "cost_ratio": statistics.median(ratios) if ratios else math.nan,
+                "ratio_min": min(ratios, default=math.nan), "ratio_max": max(ratios, default=math.nan),
+                "pairs": len(ratios)}
+        rows.append(row)
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    base = df.iloc[0]
+    for q in QUANTITIES:
+        df[f"change_{q}"] = (df[q] - base[q]) / abs(base[q]) if q in df else math.nan
+    return df
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
+    fig, ax = _pyplot().subplots(figsize=(6, 4))
     ok = df[df["status"] == "completed"].iloc[1:]      # the reference has no error
     for q in QUANTITIES:
         ax.loglog(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), "o-", label=q)
@@ -102,34 +200,79 @@ def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
     ax.set_ylabel("relative error vs the most accurate setting")
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
-def markdown(df: pd.DataFrame) -> str:
-    cols = ["value", "status", "wall_s", "steps", "stress_pa", "strain", "packing_fraction",
-            "err_stress_pa", "err_strain", "err_packing_fraction"]
-    cols = [c for c in cols if c in df]
+def features_figure(df: pd.DataFrame, path: Path, title: str) -> Path:
+    """Bars per variant: the wall-time cost against the baseline (range over the pairs) and the changes."""
+    v = df[df["variant"] != BASELINE].reset_index(drop=True)
+    x = list(range(len(v)))
+    cost = 100 * (v["cost_ratio"] - 1)
+    spread = [(100 * (v["cost_ratio"] - v["ratio_min"])).fillna(0),
+              (100 * (v["ratio_max"] - v["cost_ratio"])).fillna(0)]
+    fig, (left, right) = _pyplot().subplots(1, 2, figsize=(9, 4))
+    left.bar(x, cost.fillna(0), yerr=spread, capsize=3, color="tab:gray")
+    for i, r in v.iterrows():
+        if not math.isnan(r.get("dump_bytes", math.nan)):
+            left.annotate(_size(r["dump_bytes"]), (i, 0), fontsize=7, ha="center", va="bottom")
+    left.axhline(0, color="k", lw=0.6)
+    left.set_ylabel("wall-time cost vs the baseline (%)")
+    width = 0.8 / len(QUANTITIES)
+    for k, q in enumerate(QUANTITIES):
+        right.bar([i + (k - 1) * width for i in x], (100 * v[f"change_{q}"]).fillna(0), width, label=q)
+    right.axhline(0, color="k", lw=0.6)
+    right.set_ylabel("change vs the baseline (%)")
+    right.legend(fontsize=8)
+    for ax in (left, right):
+        ax.set_xticks(x, v["variant"], rotation=20, ha="right", fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    return _save(fig, path)
+
+
+def _cell(v, count: bool = False) -> str:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else f"{v:.0f}" if count else f"{v:.4g}"
+    return str(v)
+
+
+def markdown(df: pd.DataFrame, columns: list[str] = KNOB_COLUMNS) -> str:
+    cols = [c for c in columns if c in df]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in df.iterrows():
-        cells = []
-        for c in cols:
-            v = r[c]
-            cells.append(f"{v:.4g}" if isinstance(v, float) else str(v))
-        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["| " + " | ".join(_cell(r[c], c in COUNTS) for c in cols) + " |" for _, r in df.iterrows()]
     return "\n".join(lines)
+
+
+def notes(df: pd.DataFrame, label: str) -> list[str]:
+    """One line per row that did not complete: what stopped it (the refusal, or where and why it failed)."""
+    out = []
+    for _, r in df[df["status"] != "completed"].iterrows():
+        where = ""
+        if r["status"] == "failed" and not math.isnan(r.get("steps_completed", math.nan)):
+            where = f" at step {int(r['steps_completed'])} of {int(r['steps'])}"
+        out.append(f"{_cell(r[label])}: {r['status']}{where}: {r['reason']}")
+    return out
+
+
+def _write(df: pd.DataFrame, out: Path, name: str, columns: list[str]) -> None:
+    """The table as CSV and Markdown in `out`, printed with the notes of what did not complete."""
+    text = markdown(df, columns)
+    df.to_csv(out / f"tradeoff_{name}.csv", index=False)
+    (out / f"tradeoff_{name}.md").write_text(text + "\n")
+    print(text)
+    for line in notes(df, columns[0]):
+        print(f"  {line}")
 
 
 def cmd_tradeoff(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.features:
+        return _cmd_features(args, out)
     df, best = run(args.study, args.knob, args.values, args.engine, out, args.overrides, args.jobs, args.tol)
-    df.to_csv(out / f"tradeoff_{args.knob}.csv", index=False)
-    fig = figure(df, args.knob, out / f"tradeoff_{args.knob}.png", f"{Path(args.study).stem}: {args.knob}")
-    print(markdown(df))
-    print(f"\nfigure: {fig}")
+    _write(df, out, args.knob, KNOB_COLUMNS)
+    if (df["status"] == "completed").any():
+        fig = figure(df, args.knob, out / f"tradeoff_{args.knob}.png", f"{Path(args.study).stem}: {args.knob}")
+        print(f"\nfigure: {fig}")
     if best is None:
         print(f"no setting is within {args.tol:g} of the most accurate one")
         return 1
@@ -138,15 +281,46 @@ def cmd_tradeoff(args) -> int:
     return 0
 
 
+def _cmd_features(args, out: Path) -> int:
+    if args.values is not None or args.jobs != 1:
+        raise DemError("--features runs one setting at a time on the scene as given: --values and --jobs "
+                       "belong to --knob")
+    variants = feature_variants(args.rolling_friction, args.cohesion, tuple(args.dump_every))
+    df = run_features(args.study, variants, args.engine, out, args.overrides, args.repeat)
+    _write(df, out, "features", FEATURE_COLUMNS)
+    fig = features_figure(df, out / "tradeoff_features.png", f"{Path(args.study).stem}: optional features")
+    print(f"\nfigure: {fig}")
+    for _, r in df[(df["variant"] != BASELINE) & (df["pairs"] > 0)].iterrows():
+        change = max(abs(r[f"change_{q}"]) for q in QUANTITIES)
+        print(f"{r['variant']}: {100 * (r['cost_ratio'] - 1):+.1f} % wall time (median of {int(r['pairs'])} "
+              f"paired ratio(s), {r['ratio_min']:.3g}-{r['ratio_max']:.3g}), {_size(r['dump_bytes'])} "
+              f"under post/, largest change {100 * change:.3g} %")
+    return 0 if (df["status"] == "completed").all() else 1
+
+
 def add_command(sub) -> None:
-    p = sub.add_parser("tradeoff", help="run a scene at several settings of a cost knob: wall time vs the "
-                                        "error of stress, strain and packing fraction")
+    p = sub.add_parser("tradeoff", help="wall time versus the error of stress, strain and packing fraction: a "
+                                        "cost knob at several settings, or the optional features' costs")
     p.add_argument("study", type=Path, help="scene file (TOML)")
-    p.add_argument("--knob", choices=tuple(KNOBS), required=True)
-    p.add_argument("--values", type=float, nargs="+", default=None)
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--knob", choices=tuple(KNOBS), help="run the scene at several settings of this knob")
+    what.add_argument("--features", action="store_true",
+                      help="run the scene as given and with each optional feature switched on (rolling "
+                           "friction, cohesion, particle VTK dumps), paired, one run at a time")
+    p.add_argument("--values", type=float, nargs="+", default=None, help="--knob settings")
     p.add_argument("--tol", type=float, default=0.01, help="relative error allowed (default 0.01)")
     p.add_argument("--engine", default="liggghts")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--jobs", type=int, default=1, help="settings run at once (wall times compete if > 1)")
+    p.add_argument("--jobs", type=int, default=1, help="--knob settings run at once (wall times compete if > 1)")
     p.add_argument("--out", type=Path, default=Path("runs/tradeoff"))
+    f = p.add_argument_group("--features")
+    f.add_argument("--rolling-friction", type=float, default=ROLLING_FRICTION,
+                   help=f"contact.rolling_friction of its variant (default {ROLLING_FRICTION:g})")
+    f.add_argument("--cohesion", type=float, default=COHESION_J_M3, metavar="J_M3",
+                   help=f"contact.cohesion_energy_density_j_m3 of its variant (default {COHESION_J_M3:g})")
+    f.add_argument("--dump-every", type=int, nargs="+", default=list(DUMP_EVERY), metavar="STEPS",
+                   help="one variant per outputs.particles_vtk_every_steps (default "
+                        f"{' '.join(map(str, DUMP_EVERY))})")
+    f.add_argument("--repeat", type=int, default=REPEAT,
+                   help=f"paired rounds: the baseline, then each variant (default {REPEAT})")
     p.set_defaults(func=cmd_tradeoff)
