@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test`. Each does its own set-up.
-.PHONY: setup demo test golden bench clean
+.PHONY: setup demo test golden bench tradeoff-docs clean
 
 VENV := .venv
 DEMDECK := $(VENV)/bin/demdeck
@@ -25,6 +25,10 @@ golden: setup
 
 bench: setup
 	$(VENV)/bin/python -m bench
+
+# docs/tradeoff.md, its tables and figures, re-measured (about 11-14 minutes; run it on an idle machine)
+tradeoff-docs: setup
+	$(VENV)/bin/python scripts/make_tradeoff_docs.py
 
 clean:
 	rm -rf runs .pytest_cache

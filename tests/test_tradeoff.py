@@ -1,14 +1,17 @@
 """`demdeck tradeoff`: errors against the most accurate setting and the cheapest one within tolerance, the
 optional features' paired costs (engine runs replaced by tables where only the arithmetic is tested), the
-feature variants' decks."""
+feature variants' decks, and a real quick pass of scripts/make_tradeoff_docs.py on the smoke scene."""
 
 from __future__ import annotations
 
+import math
+import subprocess
+import sys
 
 import pandas as pd
 import pytest
 
-from conftest import STUDIES
+from conftest import ROOT, STUDIES, requires_liggghts
 from demdeck import tradeoff
 from demdeck.backends import prepare
 from demdeck.cli import main
@@ -105,3 +108,31 @@ def test_tradeoff_is_a_cli_command():
 def test_features_refuse_concurrent_runs(tmp_path, capsys):
     assert main(["tradeoff", str(STUDIES / "smoke.toml"), "--features", "--jobs", "2", "--out", str(tmp_path)]) == 1
     assert "one setting at a time" in capsys.readouterr().err
+
+
+@pytest.mark.engine
+@requires_liggghts
+def test_quick_pass_of_the_docs_script_writes_the_doc_tables_and_figures(tmp_path):
+    """scripts/make_tradeoff_docs.py --quick: real runs of both knobs and the features on the smoke scene."""
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts/make_tradeoff_docs.py"), "--quick", "--out",
+                           str(tmp_path)], capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    doc = (tmp_path / "tradeoff.md").read_text()
+    for name in ("rayleigh_fraction", "softening", "features"):
+        assert (tmp_path / f"tradeoff_{name}.png").stat().st_size > 1000
+        assert f"](tradeoff_{name}.png)" in doc
+    assert doc.count("| value | status | wall_s |") == 2 and "| variant | setting | status |" in doc
+    assert "0.8 T_R was refused before it started" in doc and "Load average (1, 5, 15 min)" in doc
+    assert "demdeck tradeoff studies/smoke.toml --features" in doc
+
+    df = pd.read_csv(tmp_path / "tradeoff_features.csv").set_index("variant")
+    assert set(tradeoff.FEATURE_COLUMNS) - {"variant"} <= set(df.columns)
+    assert list(df.index) == ["baseline", "rolling_friction", "cohesion", "particles_vtk_100"]
+    assert (df["status"] == "completed").all()
+    assert all(math.isfinite(x) and x > 0 for x in df[["cost_ratio", "ratio_min", "ratio_max"]].to_numpy().ravel())
+    assert df.loc["particles_vtk_100", "dump_bytes"] > df.loc["baseline", "dump_bytes"] + 10_000
+    changes = [f"change_{q}" for q in tradeoff.QUANTITIES]
+    assert (df.loc["particles_vtk_100", changes] == 0).all()                  # dumps change no physics
+    rf = pd.read_csv(tmp_path / "tradeoff_rayleigh_fraction.csv")
+    assert list(rf["status"]) == ["completed", "refused"]
+    assert (pd.read_csv(tmp_path / "tradeoff_softening.csv")["status"] == "completed").all()

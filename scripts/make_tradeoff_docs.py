@@ -1,0 +1,313 @@
+#!/usr/bin/env python
+"""Regenerate docs/tradeoff.md with its tables and figures (`make tradeoff-docs`).
+
+Runs `demdeck tradeoff` on the shortened proppant scene, one run at a time: the time-step series, the
+softening series and the optional features' costs. Copies the tables (CSV) and figures into docs/ and
+writes docs/tradeoff.md from the templates below, filled in from those tables (cheapest setting within
+tolerance, errors, costs), so the text cannot contradict the numbers. The doc names the commands, the
+machine, the date and the load average before the runs. About 11-14 minutes on an idle 2-core machine;
+run it idle: the wall times are the point.
+
+`--quick --out DIR` does the same on a 700-step smoke scene with fewer settings (about a minute) and
+writes into DIR, never into docs/: it proves the script works.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
+
+import pandas as pd  # noqa: E402
+
+from bench.common import machine  # noqa: E402
+from demdeck import physics, tradeoff  # noqa: E402
+from demdeck.budget import _size as size_text  # noqa: E402
+from demdeck.runner import liggghts_version  # noqa: E402
+from demdeck.scene import load_scene  # noqa: E402
+
+DOCS = ROOT / "docs"
+TOL = 0.01
+NO_PLATEN_DUMPS = ("outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0")
+#: the machine counts as idle below this 1-minute load average (per core)
+IDLE_LOAD_PER_CORE = 0.25
+
+
+@dataclass(frozen=True)
+class Plan:
+    scene: Path
+    #: --set overrides of every run; the first is shown as $SHORT in the doc
+    overrides: tuple[str, ...]
+    what: str
+    rayleigh_fractions: tuple[float, ...]
+    softenings: tuple[float, ...]
+    dump_every: tuple[int, ...]
+    repeat: int
+
+
+FULL = Plan(ROOT / "studies/proppant_compression.toml",
+            ('stages=[{name="fill", steps=100}, {name="load_2000psi", duration_s=0.0035, closure_stress_psi=2000}]',
+             *NO_PLATEN_DUMPS),
+            "a shortened `studies/proppant_compression.toml`: the fill stage and the first load step (2000 psi "
+            "for 3.5 ms; the 4000 and 6000 psi steps dropped), no platen VTK or STL dumps",
+            (0.05, 0.1, 0.2, 0.4, 0.8), (1.0, 10.0, 100.0, 1000.0), (1000, 100), 2)
+QUICK = Plan(ROOT / "studies/smoke.toml",
+             ('stages=[{name="fill", steps=100}, {name="load", steps=600, closure_stress_psi=2000}]',
+              *NO_PLATEN_DUMPS),
+             "`studies/smoke.toml` cut to 700 steps - a quick pass of the script, numbers without meaning",
+             (0.2, 0.8), (1.0, 10.0), (100,), 1)
+
+
+def _rel(path: Path) -> str:
+    path = Path(path).resolve()
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def commands(plan: Plan, runs: Path) -> dict[str, list[str]]:
+    """The `demdeck` arguments of each series."""
+    scene = _rel(plan.scene)
+    sets = [a for o in plan.overrides for a in ("--set", o)]
+
+    def knob(name: str, values) -> list[str]:
+        return ["tradeoff", scene, "--knob", name, "--values", *(f"{v:g}" for v in values), "--tol", f"{TOL:g}",
+                "--jobs", "1", "--out", _rel(runs / name), *sets]
+
+    return {"rayleigh_fraction": knob("rayleigh_fraction", plan.rayleigh_fractions),
+            "softening": knob("softening", plan.softenings),
+            "features": ["tradeoff", scene, "--features", "--rolling-friction", f"{tradeoff.ROLLING_FRICTION:g}",
+                         "--cohesion", f"{tradeoff.COHESION_J_M3:g}", "--dump-every", *map(str, plan.dump_every),
+                         "--repeat", str(plan.repeat), "--out", _rel(runs / "features"), *sets]}
+
+
+def shown(argv: list[str], short: str) -> str:
+    return "demdeck " + " ".join('"$SHORT"' if a == short else shlex.quote(a) for a in argv)
+
+
+def run_series(name: str, argv: list[str], runs: Path, out: Path, short: str) -> pd.DataFrame:
+    """Run one `demdeck tradeoff` command; copy its table and figure into `out`; return the table."""
+    stem = f"tradeoff_{name}"
+    table = runs / name / f"{stem}.csv"
+    table.unlink(missing_ok=True)
+    print(f"$ {shown(argv, short)}", flush=True)
+    subprocess.run([sys.executable, "-m", "demdeck.cli", *argv], cwd=ROOT, stdin=subprocess.DEVNULL)
+    if not table.exists():   # exit code 1 only says a setting missed the tolerance or did not complete
+        raise SystemExit(f"make_tradeoff_docs: `{shown(argv, short)}` wrote no table")
+    for suffix in (".csv", ".png"):
+        src = runs / name / f"{stem}{suffix}"
+        if src.exists():
+            shutil.copyfile(src, out / f"{stem}{suffix}")
+    return pd.read_csv(table)
+
+
+# ---------------------------------------------------------------- prose, filled in from the tables
+def pct(x: float, sign: str = "") -> str:
+    """A relative number as percent: two significant digits, whole percent from 10 % up."""
+    v = 100 * x
+    return f"{v:{sign}.0f} %" if abs(v) >= 10 else f"{v:{sign}.2g} %"
+
+
+def signed(x: float) -> str:
+    return "0" if x == 0 else pct(x, "+")
+
+
+def errors_text(r) -> str:
+    return (f"the stress by {pct(r['err_stress_pa'])}, the strain by {pct(r['err_strain'])} and the packing by "
+            f"{pct(r['err_packing_fraction'])}")
+
+
+def beyond_tol(df: pd.DataFrame, unit: str) -> list[str]:
+    """A sentence per completed setting outside the tolerance, and per setting that did not complete."""
+    out = []
+    for _, r in df.iterrows():
+        v = f"{r['value']:g}{unit}"
+        if r["status"] == "completed" and r["max_err"] > TOL:
+            out.append(f"{v} misses {errors_text(r)}.")
+        elif r["status"] == "refused":
+            out.append(f"{v} was refused before it started (demdeck: \"{r['reason']}\").")
+        elif r["status"] != "completed":
+            out.append(f"{v} {r['status']} at step {int(r['steps_completed'])} of {int(r['steps'])} "
+                       f"(\"{r['reason']}\"); demdeck recorded it and kept the outputs.")
+    return out
+
+
+def verdict(df: pd.DataFrame, knob: str, unit: str, shipped: float) -> tuple[str, dict | None]:
+    best = tradeoff.cheapest(df, TOL)
+    if best is None:
+        return f"No setting is within {pct(TOL)} of the most accurate one.", None
+    note = "the shipped setting" if best["value"] == shipped else f"the shipped scene uses {shipped:g}{unit}"
+    return (f"Cheapest within {pct(TOL)}: **{knob} = {best['value']:g}** ({note}): {best['wall_s']:.3g} s, "
+            f"{int(best['steps'])} steps, largest error {pct(best['max_err'])}.", best)
+
+
+def timestep_section(df: pd.DataFrame, scene) -> str:
+    shipped = scene.timestep.rayleigh_fraction
+    head, best = verdict(df, "rayleigh_fraction", " T_R", shipped)
+    text = [head, *beyond_tol(df, " T_R")]
+    refused = df[(df["status"] == "refused") & (df["value"] > physics.DENSE_PACK_MAX_FRACTION)]
+    if not refused.empty:
+        text.append(f"demdeck refuses time steps above {physics.DENSE_PACK_MAX_FRACTION:g} T_R for a servo-loaded "
+                    f"pack since the first measurement of this scene, in which 0.8 T_R blew up (LIGGGHTS stopped: "
+                    f"\"Too many neighbor bins\", grains flung out).")
+    text.append("The stress is what the servo controls; strain and packing are where a time-step error shows.")
+    if best is not None:
+        finer = df[(df["status"] == "completed") & (df["value"] < best["value"])].iloc[1:]
+        if not finer.empty:
+            spread = finer[["err_strain", "err_packing_fraction"]].max().max()
+            text.append(f"Finer than {best['value']:g} T_R the strain and packing differ from the reference by up "
+                        f"to {pct(spread)}: a change of time step changes every trajectory, so each setting ends "
+                        f"in another random pack, and differences of that size are the resolution of this "
+                        f"measure here, not a trend.")
+    return (f"## Time step (fraction of the Rayleigh time)\n\n{tradeoff.markdown(df)}\n\n"
+            f"![error versus wall time, time step](tradeoff_rayleigh_fraction.png)\n\n{' '.join(text)}\n")
+
+
+def softening_section(df: pd.DataFrame, scene) -> str:
+    head, best = verdict(df, "softening", "", scene.material.softening)
+    text = [head, *beyond_tol(df, "")]
+    if best is not None and best["value"] == 1:
+        text.append("Softening is not a free speed-up for compression stress: no softened setting is within "
+                    f"{pct(TOL)} (under a fixed load Hertz overlaps grow as softening^(2/3)).")
+    stage = next(s for s in reversed(scene.stages) if s.target_stress_pa is not None)
+    done = df[df["status"] == "completed"]
+    short = done[done["stress_pa"] < 0.9 * stage.target_stress_pa]
+    if not short.empty:
+        when = (f"the stage lasts the same {1e3 * stage.duration_s:g} ms of physical time at every setting, and "
+                if stage.duration_s is not None else "")
+        text.append(f"At softening {', '.join(f'{v:g}' for v in short['value'])} the platen ends the stage below "
+                    f"its target stress ({', '.join(pct(1 - s / stage.target_stress_pa) for s in short['stress_pa'])} "
+                    f"short): {when}softer grains need more platen travel than the servo, capped at vel_max = "
+                    f"{scene.walls.servo.vel_max_m_s:g} m/s, covers in it.")
+    strain = done["strain"].diff().dropna()
+    if not ((strain >= 0).all() or (strain <= 0).all()):
+        text.append("The strain is not monotonic in the softening here ("
+                    + ", ".join(f"{v:g}: {s:.3g}" for v, s in zip(done["value"], done["strain"]))
+                    + "); why was not investigated.")
+    return (f"## Young's modulus softening\n\n{tradeoff.markdown(df)}\n\n"
+            f"![error versus wall time, softening](tradeoff_softening.png)\n\n{' '.join(text)}\n")
+
+
+def cost_text(r) -> str:
+    if r["status"] != "completed" or not r["pairs"]:
+        return f"did not complete ({r['status']}: {r['reason']})"
+    spread = (f"; ratios {r['ratio_min']:.3f}-{r['ratio_max']:.3f} over {int(r['pairs'])} pairs"
+              + ("; not resolved from the noise" if r["ratio_min"] <= 1 <= r["ratio_max"] else "")
+              if r["pairs"] > 1 else "; one pair")
+    changes = [r[f"change_{q}"] for q in tradeoff.QUANTITIES]
+    effect = ("leaves stress, strain and packing as they were" if not any(changes) else
+              f"changes the stress by {signed(changes[0])}, the strain by {signed(changes[1])} and the packing by "
+              f"{signed(changes[2])}")
+    return (f"costs {100 * (r['cost_ratio'] - 1):+.1f} % wall time (median ratio {r['cost_ratio']:.3f}{spread}), "
+            f"writes {size_text(r['dump_bytes'])} under post/ and {effect}")
+
+
+def features_section(df: pd.DataFrame, scene, plan: Plan) -> str:
+    c, out = scene.contact, scene.outputs
+    off = [w for w, on in (("no rolling friction", c.rolling_friction is not None),
+                           ("no cohesion", c.cohesion_energy_density_j_m3 is not None),
+                           ("no particle dumps", out.particles_vtk_every_steps > 0)) if not on]
+    rows = {r["variant"]: r for _, r in df.iterrows()}
+    items = [f"Rolling friction (`{rows['rolling_friction']['setting']}`, LIGGGHTS' constant directional torque "
+             f"model) {cost_text(rows['rolling_friction'])}.",
+             f"Cohesion (`{rows['cohesion']['setting']}`, LIGGGHTS' simplified JKR model) "
+             f"{cost_text(rows['cohesion'])}."]
+    dumps = [n for n in rows if n.startswith("particles_vtk_")]
+    items += [f"Particle VTK every {n.rsplit('_', 1)[1]} steps (`{rows[n]['setting']}`) {cost_text(rows[n])}."
+              for n in dumps]
+    moved = max((abs(rows[n][f"change_{q}"]) for n in dumps for q in tradeoff.QUANTITIES), default=0.0)
+    if dumps and moved == 0:
+        items.append("Dumps change no physics: their runs end with exactly the baseline's stress, strain and packing.")
+    elif dumps:
+        items.append(f"The dump runs end up to {pct(moved)} away from the baseline (dumps should change no "
+                     f"physics: worth a look).")
+    items.append("Rolling friction and cohesion exist on LIGGGHTS only: `--engine lammps` refuses them before it "
+                 "starts, naming the missing capability.")
+    rounds = "one round" if plan.repeat == 1 else f"{plan.repeat} rounds"
+    return (f"## Optional features: what they cost and what they change\n\n"
+            f"{tradeoff.markdown(df, tradeoff.FEATURE_COLUMNS)}\n\n"
+            f"![wall-time cost and change of the optional features](tradeoff_features.png)\n\n"
+            f"{rounds.capitalize()}, each running the baseline (the scene above at rayleigh_fraction "
+            f"{scene.timestep.rayleigh_fraction:g}, {', '.join(off) or 'as given'}) and then each variant with one "
+            f"feature switched on, one run at a time. `cost_ratio` is the median over the rounds of the variant's "
+            f"wall time over that round's baseline's (`ratio_min`-`ratio_max`: their range), `dump_bytes` what "
+            f"the run wrote under post/, `change_*` the relative change of the final stress, strain and packing "
+            f"against the baseline.\n\n" + "\n".join(f"- {i}" for i in items) + "\n")
+
+
+def header(plan: Plan, cmds: dict[str, list[str]], particles: int, load: tuple[float, ...], quick: bool) -> str:
+    short = plan.overrides[0]
+    lines = "\n".join(shown(a, short) for a in cmds.values())
+    title = " (quick pass, not for docs/)" if quick else ""
+    return (f"# Speed versus accuracy: the proppant compression scene (issue 5){title}\n\n"
+            f"Written by `make tradeoff-docs` (scripts/make_tradeoff_docs.py) on {time.strftime('%Y-%m-%d')}: "
+            f"every table and figure below comes from the runs of that command, and the text around them is "
+            f"filled in from the same tables. It takes about 11-14 minutes on an idle 2-core machine; run it "
+            f"idle, the wall times are the point.\n\n"
+            f"Scene: {plan.what}; {particles} grains. Machine: {machine()}; engine: "
+            f"{liggghts_version() or 'LIGGGHTS (version unknown)'}. Load average (1, 5, 15 min) before the runs: "
+            f"{', '.join(f'{x:.2f}' for x in load)}.\n\n"
+            f"Errors and changes are of the final row of the stress table: the servo platen's averaged normal "
+            f"stress, the wall strain (platen travel over the starting gap) and the packing fraction between the "
+            f"platens; errors are relative to each knob's most accurate setting (the smallest fraction; softening "
+            f"1). The commands, each setting run alone:\n\n```\nSHORT={shlex.quote(short)}\n{lines}\n```\n")
+
+
+def caveats(load: tuple[float, ...], minutes: float) -> str:
+    cores = os.cpu_count() or 1
+    idle = load[0] <= IDLE_LOAD_PER_CORE * cores
+    state = ("" if idle else f" **The machine was not idle (1-minute load average {load[0]:.2f} on {cores} cores): "
+             f"the wall times are contaminated; rerun `make tradeoff-docs` on an idle machine.**")
+    return ("## Caveats\n\n"
+            f"- Every run ran alone (`--jobs 1`; the feature variants one at a time); the whole regeneration took "
+            f"{minutes:.1f} minutes.{state}\n"
+            "- Wall times include each engine's start-up (a few seconds): the shortest runs' times are "
+            "mostly start-up. Steps are the load-independent cost (they scale as 1/fraction and "
+            "1/sqrt(softening)).\n"
+            "- The rolling friction and cohesion values are typical ones, not calibrated for this sand "
+            "(`--rolling-friction`, `--cohesion` set them).\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="tiny settings on the smoke scene (needs --out)")
+    ap.add_argument("--out", type=Path, default=DOCS, help="where the doc, tables and figures go (default docs/)")
+    ap.add_argument("--runs", type=Path, default=None, help="run directories (default runs/tradeoff_docs, or "
+                                                            "OUT/runs with --quick)")
+    args = ap.parse_args(argv)
+    out = args.out.resolve()
+    if args.quick and out == DOCS.resolve():
+        ap.error("--quick writes meaningless numbers: give it an --out other than docs/")
+    plan = QUICK if args.quick else FULL
+    runs = (args.runs or (out / "runs" if args.quick else ROOT / "runs" / "tradeoff_docs")).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    cmds = commands(plan, runs)
+    scene = load_scene(plan.scene, list(plan.overrides)).scene
+    load = os.getloadavg()
+    if load[0] > IDLE_LOAD_PER_CORE * (os.cpu_count() or 1):
+        print(f"make_tradeoff_docs: warning: load average {load[0]:.2f}: the machine is not idle, wall times "
+              f"will be contaminated (the doc will say so)", file=sys.stderr)
+    t0 = time.monotonic()
+    tables = {name: run_series(name, argv, runs, out, plan.overrides[0]) for name, argv in cmds.items()}
+    minutes = (time.monotonic() - t0) / 60
+    done = tables["features"][tables["features"]["status"] == "completed"]
+    particles = int(done["particles"].iloc[0]) if not done.empty else physics.particle_count(scene)
+    doc = "\n".join([header(plan, cmds, particles, load, args.quick),
+                     timestep_section(tables["rayleigh_fraction"], scene),
+                     softening_section(tables["softening"], scene),
+                     features_section(tables["features"], scene, plan),
+                     caveats(load, minutes)])
+    (out / "tradeoff.md").write_text(doc)
+    print(f"wrote {out / 'tradeoff.md'} ({minutes:.1f} minutes of runs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
