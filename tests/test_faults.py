@@ -220,6 +220,27 @@ def test_disk_fills_up(tmp_path, reference):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+@pytest.mark.engine
+def test_disk_fills_up_under_lammps(tmp_path):
+    """The same on the LAMMPS backend (its trajectory dumps fill a 160 kB tmpfs): the run is failed with
+    the reason, result.json is written, the reserve is gone."""
+    mnt = tmp_path / "mnt"
+    if not _can_mount_tmpfs(mnt):
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)], check=True)
+    try:
+        out = mnt / "run"
+        proc = start_run(out, "--engine", "lammps", "--set", "outputs.particles_text_every_steps=2000")
+        _, stderr = proc.communicate(timeout=120)
+        assert proc.returncode != 0, stderr
+        r = result_of(out)
+        assert r["status"] == "failed" and not r["complete"]
+        assert "disk" in r["reason"] or "No space left" in r["reason"], r["reason"]
+        assert not (out / ".demdeck-reserve").exists()
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
 @engine
 def test_file_size_limit(tmp_path, monkeypatch, reference):
     """RLIMIT_FSIZE on the engine only (its log reaches 6 kB mid-run): SIGXFSZ stops it, and says so."""

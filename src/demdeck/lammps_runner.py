@@ -20,7 +20,7 @@ from pathlib import Path
 from .backends import Prepared
 from .errors import EngineNotFound
 from .lammps_child import LOG, STATUS
-from .runner import SCREEN, RunResult, _tail, begin, diagnose, finish, stream
+from .runner import SCREEN, RunResult, _tail, begin, diagnose, disk_verdict, finish, stream
 
 __all__ = ["LammpsRunner", "mpiexec", "LOG"]
 
@@ -87,8 +87,7 @@ class LammpsRunner:
                 else:
                     reason = found or (f"the LAMMPS child process exited with code {rc}"
                                        + ("" if child else " without reporting a result"))
-        if status == "completed" and write_error is not None:
-            status, reason = "failed", f"could not write {SCREEN} ({write_error.strerror or write_error})"
+        status, reason = disk_verdict(run_dir, status, reason, write_error, run.low_space)
         res = RunResult(status=status, engine=self.engine, engine_version=child.get("version"),
                         scene_id=prepared.scene_id, wall_s=round(wall, 3), steps_completed=steps,
                         total_steps=total, np=np, particles=atoms, command=cmd, reason=reason,

@@ -226,12 +226,7 @@ class LiggghtsRunner:
         manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
         version = liggghts_version()
         forced_before = set(run_dir.glob(FORCED_RESTART))
-        reserve = _reserve_space(run_dir)
-        try:
-            run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS")
-        finally:
-            low_space = _free_bytes(run_dir) < LOW_SPACE_BYTES  # measured with the reserve still held
-            _release(reserve)
+        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS")
         rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
                                                         run.write_error, run.wall_s)
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
@@ -240,8 +235,8 @@ class LiggghtsRunner:
             if rc != 0 or found:
                 status = "failed"
                 reason = found or f"LIGGGHTS exited with code {rc}"
-        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, total, write_error,
-                                               low_space, forced_before)
+        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, total, forced_before)
+        status, reason = disk_verdict(run_dir, status, reason, write_error, run.low_space)
         res = RunResult(status=status, engine=self.engine, engine_version=version, scene_id=prepared.scene_id,
                         wall_s=round(wall, 3), steps_completed=prog.step, total_steps=total, np=np,
                         particles=atoms, command=cmd, reason=reason, log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
@@ -337,8 +332,8 @@ def _signal_name(rc: int) -> str | None:
 
 
 def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: int, total: int,
-               write_error: OSError | None, low_space: bool, forced_before: set[Path]):
-    """What a plain exit code hides: signals, a run stopped early with exit code 0, a full disk.
+               forced_before: set[Path]):
+    """What a plain exit code hides: signals, a run stopped early with exit code 0.
     Returns (status, reason, leftovers)."""
     where = f" at step {step} of {total}" if total else ""
     forced = sorted(set(run_dir.glob(FORCED_RESTART)) - forced_before)
@@ -353,12 +348,6 @@ def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: in
                                     f"{forced[0].name} and exits with code 0)")
     elif status == "completed" and total and step < total:
         status, reason = "failed", f"LIGGGHTS exited with code {rc} but stopped early{where}"
-    if write_error is not None:
-        status, reason = "failed", f"cannot write {SCREEN}: {write_error.strerror or write_error} (disk full?)"
-    elif low_space and status in ("completed", "failed"):
-        status = "failed"
-        reason = (f"the disk of the run directory is full ({_free_bytes(run_dir)} bytes free after the run): "
-                  f"outputs may be cut short" + (f"; {reason}" if reason else ""))
     leftovers = []
     for f in forced:
         try:
@@ -368,6 +357,17 @@ def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: in
         except OSError as exc:
             leftovers.append({"file": f.name, "action": f"could not remove: {exc.strerror or exc}"})
     return status, reason, leftovers
+
+
+def disk_verdict(run_dir: Path, status: str, reason: str | None, write_error: OSError | None,
+                 low_space: bool) -> tuple[str, str | None]:
+    """A full disk fails the run (both engines run on when their writes fail, leaving cut outputs)."""
+    if write_error is not None:
+        return "failed", f"cannot write {SCREEN}: {write_error.strerror or write_error} (disk full?)"
+    if low_space and status in ("completed", "failed"):
+        return "failed", (f"the disk of the run directory is full ({_free_bytes(run_dir)} bytes free after the "
+                          f"run): outputs may be cut short" + (f"; {reason}" if reason else ""))
+    return status, reason
 
 
 def salvage(run_dir: Path, manifest: dict) -> list[dict]:
@@ -455,20 +455,25 @@ class Streamed:
     atoms: int                  # from the last thermo row
     write_error: OSError | None  # the screen file could not be written (a full disk)
     wall_s: float
+    low_space: bool             # the disk was (nearly) full when the engine ended
 
 
 def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | None, *, what: str,
            env: dict | None = None) -> Streamed:
     """Run `cmd` in `run_dir` in its own session, copy its output to screen.txt while following the
-    thermo rows for progress, kill its process group at the timeout or on Ctrl-C."""
+    thermo rows for progress, kill its process group at the timeout or on Ctrl-C. A reserve file holds
+    some disk space while the engine runs, freed after it, so that a disk the engine filled still has
+    room for result.json and the tables."""
     t0 = time.monotonic()
     status, reason, atoms, write_error = "completed", None, 0, None
+    reserve = _reserve_space(run_dir)
     screen = open(run_dir / SCREEN, "wb")
     try:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True, env=env)
     except OSError as exc:
         screen.close()
+        _release(reserve)
         raise EngineNotFound(f"cannot start {what} ({exc})") from None
     timer = None
     timed_out = threading.Event()
@@ -502,9 +507,11 @@ def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | No
         except OSError as exc:
             write_error = write_error or exc
         prog.close()
+        low_space = _free_bytes(run_dir) < LOW_SPACE_BYTES  # measured with the reserve still held
+        _release(reserve)
     if timed_out.is_set():
         status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
-    return Streamed(rc, status, reason, atoms, write_error, time.monotonic() - t0)
+    return Streamed(rc, status, reason, atoms, write_error, time.monotonic() - t0, low_space)
 
 
 def _killpg(proc: subprocess.Popen) -> None:
