@@ -168,11 +168,22 @@ def openmpi_launcher() -> str:
     raise EngineNotFound("mpirun (OpenMPI) is not installed: run `apt-get install openmpi-bin`")
 
 
+def liggghts_env() -> dict[str, str]:
+    """The environment LIGGGHTS runs in. Debian's LIGGGHTS is an OpenMPI program: at start-up PMIx
+    tries munge authentication first when a munge socket exists, and a stale socket (munged stopped,
+    as Slurm set-ups leave it) costs 2.2 s of retries per start (measured with strace: `liggghts -h`
+    2.6 s, 0.4 s with native authentication). One machine, one user: native is what is needed.
+    A value the user set is kept."""
+    env = dict(os.environ)
+    env.setdefault("PMIX_MCA_psec", "native")
+    return env
+
+
 def liggghts_version() -> str | None:
     try:
         with tempfile.TemporaryDirectory() as scratch:  # `liggghts -h` still writes a log.liggghts
             out = subprocess.run([liggghts_binary(), "-h"], capture_output=True, timeout=30,
-                                 stdin=subprocess.DEVNULL, cwd=scratch)
+                                 stdin=subprocess.DEVNULL, cwd=scratch, env=liggghts_env())
     except (EngineNotFound, OSError, subprocess.TimeoutExpired):
         return None
     m = _BANNER.search(out.stdout.decode("utf-8", errors="replace"))
@@ -224,12 +235,12 @@ class LiggghtsRunner:
             progress: bool | None = None) -> RunResult:
         run_dir = Path(run_dir)
         manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
-        version = liggghts_version()
         forced_before = set(run_dir.glob(FORCED_RESTART))
-        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS")
+        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS", env=liggghts_env())
         rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
                                                         run.write_error, run.wall_s)
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
+        version = m.group(1).strip() if (m := _BANNER.search(text)) else None  # the run's own banner
         if status == "completed":
             found = diagnose(text)
             if rc != 0 or found:
