@@ -1,5 +1,5 @@
-"""`demdeck verify` (and, where present, `demdeck tradeoff`): registered on demdeck's parser by
-`add_commands(subparsers)` from cli.build_parser."""
+"""`demdeck verify` and `demdeck tradeoff`: registered on demdeck's parser by `add_commands(subparsers)`
+from cli.build_parser."""
 
 from __future__ import annotations
 
@@ -29,8 +29,6 @@ def add_commands(sub) -> None:
     p.add_argument("--keep", type=Path, default=None, metavar="DIR",
                    help="keep the run directories under DIR (default: a temporary folder, removed)")
     p.set_defaults(func=cmd_verify)
-    try:
-        from . import tradeoff
-    except ImportError:
-        return
+    from . import tradeoff
+
     tradeoff.add_command(sub)

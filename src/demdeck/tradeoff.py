@@ -22,8 +22,6 @@ against the baseline. Writes a table (CSV + Markdown) and a bar figure (cost and
 from __future__ import annotations
 
 import math
-import statistics
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -114,6 +112,8 @@ def cheapest(df: pd.DataFrame, tol: float) -> dict | None:
 
 def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, out: Path,
         overrides: list[str] = (), jobs: int = 1, tol: float = 0.01) -> tuple[pd.DataFrame, dict | None]:
+    from concurrent.futures import ThreadPoolExecutor  # here: registering the command stays light
+
     values = sorted(values or KNOBS[knob][1])
     out = Path(out)
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
@@ -144,6 +144,8 @@ def feature_variants(rolling_friction: float = ROLLING_FRICTION, cohesion_j_m3: 
 def run_features(scene_path: Path, variants: dict[str, list[str]], engine: str, out: Path,
                  overrides: list[str] = (), repeat: int = REPEAT) -> pd.DataFrame:
     """`repeat` rounds of the baseline and then each variant, one run at a time; one row per variant."""
+    import statistics
+
     if BASELINE not in variants:
         raise ValueError(f"feature variants need a '{BASELINE}'")
     names = [BASELINE, *(n for n in variants if n != BASELINE)]
