@@ -7,6 +7,7 @@ as a user types it (a fresh Python process, imports included) is timed separatel
 
 from __future__ import annotations
 
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -51,12 +52,16 @@ def main() -> None:
                          "met" if m["fraction"] < 0.01 else "missed"])
         cli = median([timed(lambda: demdeck("render", str(ROOT / "studies/proppant_compression.toml"),
                                             "--out", str(scratch / "cli"), "--overwrite"))
-                      for _ in range(REPEATS)])
+                      for _ in range(3 * REPEATS)])
+        imports = median([timed(lambda: subprocess.run([sys.executable, "-c", "import demdeck.cli, demdeck.runner, "
+                                                        "demdeck.backends.liggghts"], check=True))
+                          for _ in range(3 * REPEATS)])
     body = "## Toolkit overhead\n\n" + markdown_table(
         ["scene", "validate ms", "render+write ms", "parse+table ms", "engine s", "overhead", "aim", ""], rows)
-    body += (f"\n\n`demdeck render studies/proppant_compression.toml` in a fresh process: {cli:.2f} s "
-             f"(aim under 0.3 s: {'met' if cli < 0.3 else 'missed'}; most of it is importing pydantic, "
-             f"trimesh and Jinja2).")
+    body += (f"\n\n`demdeck render studies/proppant_compression.toml` in a fresh process (median of "
+             f"{3 * REPEATS}): {cli:.2f} s (aim under 0.3 s: {'met' if cli < 0.3 else 'missed'}); of it, "
+             f"{imports:.2f} s is starting Python and importing what render needs (pydantic and the scene models "
+             f"most, then Jinja2; numpy, trimesh and the LAMMPS MPI library are no longer imported by render).")
     write_section("overhead", body, "python -m bench overhead")
     print(body)
 
