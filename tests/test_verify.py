@@ -35,8 +35,14 @@ def test_verify_all_passes_on_both_engines(records):
     for prefix in ("test1_", "test2_", "test3_", "test4_", "seed_spring_dashpot", "seed_bouncing_ball"):
         assert any(c.startswith(prefix) for c in cases), prefix
     for r in recs:
-        assert r["tolerance"] == (0.005 if r["kind"] == "elastic" else 0.02)
+        assert r["tolerance"] == {"elastic": 0.005, "damped": 0.02, "at_most": verify.BOUND_TOL}[r["kind"]]
         assert r["rel_error"] <= r["tolerance"] and math.isfinite(r["simulated"])
+    # test 4 over 5-85 deg: friction at Coulomb's limit while sliding, below it where the contact sticks
+    coulomb = {(r["case"], r["engine"]): r["simulated"] for r in recs if r["quantity"] == "friction_impulse_ratio"}
+    assert len(coulomb) == 2 * 10
+    for (case, _), ratio in coulomb.items():
+        deg = int(case.split("_")[-1].removesuffix("deg"))
+        assert (ratio < 0.8) if deg <= 20 else (ratio == pytest.approx(1.0, abs=1e-3)), (case, ratio)
     # every elastic Hertz quantity of tests 1 and 2 is hit far inside the 0.5 % (about 0.003 %)
     hertz = [r for r in recs if r["case"].startswith(("test1_", "test2_"))]
     assert len(hertz) == 2 * 4 * 3 and max(r["rel_error"] for r in hertz) < 5e-4
@@ -48,7 +54,8 @@ def test_engines_agree_on_head_on_cases(records):
     _, recs = records
     by = {(r["case"], r["quantity"], r["engine"]): r["simulated"] for r in recs}
     for (case, q, eng), v in by.items():
-        if eng == "liggghts" and q != "rebound_spin_rad_s":   # spin: torque arm differs (ENGINES.md)
+        # spin, and what the spin feeds back into while the contact sticks: the torque arms differ (ENGINES.md)
+        if eng == "liggghts" and q not in ("rebound_spin_rad_s", "angular_momentum_ratio", "friction_impulse_ratio"):
             assert by[(case, q, "lammps")] == pytest.approx(v, rel=1e-4), (case, q)
 
 

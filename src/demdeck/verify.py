@@ -9,7 +9,12 @@ Sources of the cases and of the reference values:
 - Chung, Y.C. & Ooi, J.Y. (2011) "Benchmark tests for verifying discrete element modelling codes at
   particle impact level", Granular Matter 13:643-656 (parameters as in /work/shared/ENGINES.md):
   test 1 (sphere-sphere, elastic), test 2 (sphere on a rigid plane, elastic), test 3 (normal restitution),
-  test 4 (oblique impact with friction: sliding regime, rigid-body impulse theory).
+  test 4 (oblique impact with friction): in the sliding regime rigid-body impulse theory gives e_t and
+  the spin; at every angle, the sliding ones and the sticking ones below atan(3.5 mu (1+e)) (where the
+  paper has no closed form, only FEM and theory curves), two laws that hold whatever the contact does:
+  angular momentum about the contact point is conserved (the contact forces act there), so
+  I w = m R (v_x0 - v_x1), and Coulomb's law bounds the tangential impulse by mu times the normal one,
+  m (v_x0 - v_x1) <= mu m (v_z1 - v_z0) (an equality while the sphere slides).
 - Hertz impact: Johnson (1985) "Contact Mechanics", sec. 11.4, with the exact 2.8683 constant of the
   contact-time integral (`physics.hertz_impact`).
 - Spring-dashpot oscillator and the bouncing ball: the seed's hand calculations (`physics.spring_dashpot`);
@@ -34,6 +39,7 @@ from .scene import LoadedScene, scene_from_dict
 
 ELASTIC_TOL = 0.005
 DAMPED_TOL = 0.02
+BOUND_TOL = 0.001  # a bound met with equality (Coulomb while sliding) may be passed by the time stepping
 CHUNG_OOI = "Chung & Ooi (2011), Granular Matter 13:643"
 
 #: timestep: dt = min(DT_RAYLEIGH T_R, t_c / STEPS_PER_CONTACT) (ENGINES.md: LIGGGHTS reproduced the
@@ -77,7 +83,7 @@ class Record:
     reference: float
     rel_error: float | None
     tolerance: float
-    kind: str                     # "elastic" | "damped"
+    kind: str                     # "elastic" | "damped" (within tolerance) | "at_most" (a bound)
     passed: bool
     dt_over_rayleigh: float
     source: str
@@ -215,20 +221,30 @@ def cases() -> list[Case]:
         kind = "elastic" if e == 1.0 else "damped"
         out.append(Case(f"test3_restitution_e{e:g}", sc, [
             ("restitution", e, kind, lambda tr, s: -_last(tr, 1, "vz") / _first(tr, 1, "vz"))]))
-    # test 4: oblique impact with friction, sliding regime (theta above atan(3.5 mu (1+e)) = 32.5 deg)
+    # test 4: oblique impact with friction, 5-85 deg; sliding above atan(3.5 mu (1+e)) = 32.5 deg
     mu, e = 0.092, 0.98
-    for deg in (40, 50, 60, 70, 80):
+    for deg in (5, 10, 20, 30, 40, 50, 60, 70, 80, 85):
         th = math.radians(deg)
         vx, vz = v * math.sin(th), v * math.cos(th)
         sc = _scene(f"co4_a{deg}", youngs=E, nu=nu, rho=rho, e=e, mu=mu, plane=True, t_contact=tc * 1.1,
                     particles=[_sphere(2 * r, r + vz * tc / 100, (vx, 0, -vz))])
-        out.append(Case(f"test4_oblique_{deg}deg", sc, [
-            ("tangential_restitution", sliding_tangential_restitution(mu, e, th), "damped",
-             lambda tr, s: _last(tr, 1, "vx") / _first(tr, 1, "vx")),
-            # the paper's spin sign is clockwise-negative: here +x motion over a z-floor spins about +y
-            ("rebound_spin_rad_s", sliding_rebound_spin(mu, e, v, th, r), "damped",
-             lambda tr, s: -_last(tr, 1, "omegay")),
-        ]))
+        checks = [
+            # I w1 = m R (vx0 - vx1) for a solid sphere (I = 2/5 m R^2): +x motion over a z-floor spins about +y
+            ("angular_momentum_ratio", 1.0, "damped", lambda tr, s, r=r: 0.4 * r * _last(tr, 1, "omegay")
+             / (_first(tr, 1, "vx") - _last(tr, 1, "vx"))),
+            # tangential impulse / (mu x normal impulse): at most 1 (Coulomb)
+            ("friction_impulse_ratio", 1.0, "at_most", lambda tr, s, mu=mu: (_first(tr, 1, "vx") - _last(tr, 1, "vx"))
+             / (mu * (_last(tr, 1, "vz") - _first(tr, 1, "vz")))),
+        ]
+        if th > sliding_threshold_angle(mu, e):
+            checks += [
+                ("tangential_restitution", sliding_tangential_restitution(mu, e, th), "damped",
+                 lambda tr, s: _last(tr, 1, "vx") / _first(tr, 1, "vx")),
+                # the paper's spin sign is clockwise-negative
+                ("rebound_spin_rad_s", sliding_rebound_spin(mu, e, v, th, r), "damped",
+                 lambda tr, s: -_last(tr, 1, "omegay")),
+            ]
+        out.append(Case(f"test4_oblique_{deg}deg", sc, checks))
     # the seed's damped linear oscillator: hooke spring-dashpot, silica grain on a steel platen
     E, nu, rho, r, v, e = 70e9, 0.17, 2650.0, 0.0002, 1.0, 0.5
     m = physics.sphere_mass(2 * r, rho)
@@ -291,13 +307,14 @@ def run_case(case: Case, engine: str, workdir: Path) -> list[Record]:
         traj, error = None, f"{exc.__class__.__name__}: {exc}"
     records = []
     for quantity, ref, kind, measure in case.checks:
-        tol = ELASTIC_TOL if kind == "elastic" else DAMPED_TOL
+        tol = {"elastic": ELASTIC_TOL, "damped": DAMPED_TOL, "at_most": BOUND_TOL}[kind]
         sim = rel = None
         note = error or ""
         if traj is not None:
             try:
                 sim = float(measure(traj, scene))
-                rel = abs(sim - ref) / abs(ref)
+                # a bound: the relative amount by which it is broken (0 when it holds)
+                rel = max(0.0, sim - ref) / abs(ref) if kind == "at_most" else abs(sim - ref) / abs(ref)
             except Exception as exc:  # noqa: BLE001
                 note = f"measurement failed: {exc}"
         passed = rel is not None and math.isfinite(rel) and rel <= tol
@@ -324,7 +341,9 @@ def format_table(records: list[Record]) -> str:
     for r in records:
         sim = "-" if r.simulated is None else f"{r.simulated:.6g}"
         rel = "-" if r.rel_error is None else f"{100 * r.rel_error:.3f}%"
-        res = f"{'pass' if r.passed else 'FAIL'} (<= {100 * r.tolerance:g}% {r.kind})"
+        res = (f"{'pass' if r.passed else 'FAIL'} (" + (f"at most the reference + {100 * r.tolerance:g}%"
+                                                        if r.kind == "at_most" else f"<= {100 * r.tolerance:g}% {r.kind}")
+               + ")")
         lines.append(f"{r.case:32} {r.engine:8} {r.quantity:24} {sim:>13} {r.reference:>13.6g} {rel:>9}  {res}"
                      + (f"  {r.note}" if r.note else ""))
     n_fail = sum(not r.passed for r in records)
