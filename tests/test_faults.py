@@ -194,51 +194,45 @@ def _can_mount_tmpfs(where: Path) -> bool:
     return ok
 
 
-@engine
-def test_disk_fills_up(tmp_path, reference):
-    """A 160 kB tmpfs: the smoke run writes about 235 kB. LIGGGHTS itself runs on regardless (it leaves
-    empty dumps behind): the runner sees the full disk, fails the run, sets the empty dumps aside and
-    keeps the intact part of the table, marked incomplete."""
+def full_disk_run(tmp_path: Path, *extra: str) -> tuple[Path, dict, pd.DataFrame | None]:
+    """The smoke run (with `extra` arguments) on a 160 kB tmpfs: its run directory and result.json, after
+    checking what every full-disk run must show (failed with the reason, not complete, reserve gone)."""
     mnt = tmp_path / "mnt"
     if not _can_mount_tmpfs(mnt):
         pytest.skip("cannot mount a tmpfs here (needs root); test_file_size_limit covers the limit")
     subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)], check=True)
     try:
         out = mnt / "run"
-        proc = start_run(out)
+        proc = start_run(out, *extra)
         _, stderr = proc.communicate(timeout=120)
         assert proc.returncode == 6, stderr
         r = result_of(out)
         assert r["status"] == "failed" and not r["complete"]
         assert "No space left" in r["reason"] or "disk" in r["reason"], r["reason"]
-        if r["tables"]["written"]:
-            assert not r["tables"]["complete"]
-            assert_rows_match_reference(read_stress_table(out / "stress.parquet"), reference[1], missing_ok=True)
-        assert r["salvaged"]
         assert not (out / ".demdeck-reserve").exists()
+        tables = read_stress_table(out / "stress.parquet") if r["tables"]["written"] else None
+        return out, r, tables
     finally:
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+@engine
+def test_disk_fills_up(tmp_path, reference):
+    """A 160 kB tmpfs: the smoke run writes about 235 kB. LIGGGHTS itself runs on regardless (it leaves
+    empty dumps behind): the runner sees the full disk, fails the run, sets the empty dumps aside and
+    keeps the intact part of the table, marked incomplete."""
+    _, r, table = full_disk_run(tmp_path)
+    if table is not None:
+        assert not r["tables"]["complete"]
+        assert_rows_match_reference(table, reference[1], missing_ok=True)
+    assert r["salvaged"]
 
 
 @pytest.mark.engine
 def test_disk_fills_up_under_lammps(tmp_path):
-    """The same on the LAMMPS backend (its trajectory dumps fill a 160 kB tmpfs): the run is failed with
-    the reason, result.json is written, the reserve is gone."""
-    mnt = tmp_path / "mnt"
-    if not _can_mount_tmpfs(mnt):
-        pytest.skip("cannot mount a tmpfs here (needs root)")
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)], check=True)
-    try:
-        out = mnt / "run"
-        proc = start_run(out, "--engine", "lammps", "--set", "outputs.particles_text_every_steps=2000")
-        _, stderr = proc.communicate(timeout=120)
-        assert proc.returncode != 0, stderr
-        r = result_of(out)
-        assert r["status"] == "failed" and not r["complete"]
-        assert "disk" in r["reason"] or "No space left" in r["reason"], r["reason"]
-        assert not (out / ".demdeck-reserve").exists()
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+    """The same on the LAMMPS backend: its trajectory dumps fill the disk."""
+    _, r, table = full_disk_run(tmp_path, "--engine", "lammps", "--set", "outputs.particles_text_every_steps=2000")
+    assert table is None or not r["tables"]["complete"]
 
 
 @engine
