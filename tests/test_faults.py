@@ -528,7 +528,7 @@ def fault_cases(rng) -> list[tuple[str, object]]:
     out = []
     for _ in range(5):
         a = rng.choice(dumps)
-        out.append((f"engine SIGKILLed mid-run", lambda t, r, m, a=a: sigkill_case(t, r, a)))
+        out.append(("engine SIGKILLed mid-run", lambda t, r, m, a=a: sigkill_case(t, r, a)))
     for _ in range(3):
         a = rng.choice(dumps)
         out.append(("engine SIGTERMed mid-run (LIGGGHTS exits 0)", lambda t, r, m, a=a: sigterm_case(t, r, a)))
