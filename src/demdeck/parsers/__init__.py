@@ -1,7 +1,7 @@
 """Parsers of engine outputs, one module per format; every table they return has a ``step`` column.
 
 - ``log``: LIGGGHTS/LAMMPS logs (thermo blocks, banner, timesteps, ERROR lines, lost atoms, NaN).
-- ``vtk``: LIGGGHTS legacy VTK dumps (mesh stress and particles), read with pyvista and validated.
+- ``vtk``: LIGGGHTS legacy VTK dumps (mesh stress and particles), validated; series read on all cores.
 - ``stl``: LIGGGHTS STL mesh dumps (wall position), read with trimesh and validated.
 - ``avetime``: ``fix ave/time`` output files.
 
@@ -22,7 +22,8 @@ from ..errors import ParseError
 __all__ = [
     "step_from_name", "series", "group_series",
     "read_log", "Log", "read_thermo", "lost_atoms", "first_nan",
-    "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk", "vtk_kind", "MeshStress",
+    "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk", "read_particles_series",
+    "vtk_kind", "MeshStress",
     "read_stl", "wall_position", "wall_position_series", "StlWall",
     "read_avetime",
 ]
@@ -156,4 +157,4 @@ from .avetime import read_avetime  # noqa: E402
 from .log import Log, first_nan, lost_atoms, read_log, read_thermo  # noqa: E402
 from .stl import StlWall, read_stl, wall_position, wall_position_series  # noqa: E402
 from .vtk import (MeshStress, mesh_stress, mesh_stress_series, read_mesh_vtk,  # noqa: E402
-                  read_particles_vtk, vtk_kind)
+                  read_particles_series, read_particles_vtk, vtk_kind)

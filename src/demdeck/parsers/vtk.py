@@ -24,10 +24,31 @@ areas are computed here from the points (single-precision points: relative error
 Binary dumps hold the same numbers: doubles exactly (ASCII prints 11 significant digits), points in the
 same single precision.
 
-Reading: pyvista reads the file; before that, this module walks the file's own structure (declared
-sizes, byte lengths, token counts) and afterwards checks that what pyvista returned matches it, because
-VTK's legacy reader silently returns short or cut values from a truncated file.  A damaged file raises
-ParseError naming it (and the line, for ASCII).
+Reading: this module first walks the file's own structure (declared sizes, byte lengths, token counts),
+because VTK's legacy reader silently returns short or cut values from a truncated file.  A damaged file
+raises ParseError naming it (and the line, for ASCII).  Where the numbers of record come from:
+
+- BINARY: VTK reads the file (the vtkDataSetReader ``pyvista.read`` sets up), and its points, cells
+  and arrays must equal the walk's, value for value.  The walk gets them cheaply here (a block is one
+  ``np.frombuffer``); VTK, the format's own reader, stays the reader of record (about 0.4 ms per
+  5,000-particle dump).
+- ASCII: the walk's own numbers, and no second read.  To check every declared count the walk has to
+  tokenise the whole file; reading it again with VTK, which parses ASCII numbers one by one, would
+  cost twice the walk (BENCHMARKS.md, "Parsing").  The walk parses each numeric block in one pyarrow
+  call (C++, correctly rounded, the C syntax only), after checking the block's characters;
+  tests/test_vtk_speed.py asserts that on every ASCII dump in tests/data these are pyvista's numbers,
+  value for value.  :func:`read_mesh_vtk` still returns what VTK reads (pyvista's PolyData), checked
+  against the walk.
+
+Numbers are held as their declared type holds them: ``float`` (POINTS) in single precision; integers
+exact, in the range of their type and within 2**53 (exact in the tables' float64) and, in ASCII,
+written as integers (C's printf never writes ``5.0`` or ``+5`` for one).  ``nan`` and ``inf`` (a
+blown-up run) are read as such in both formats.
+
+Series (:func:`mesh_stress_series`, :func:`read_particles_series`) large enough to pay for it are read
+by a pool of workers, one per core: threads for particle dumps (their time is pyarrow's, which runs
+without the GIL, and a process would have to send the large arrays back through a pipe), processes
+for mesh dumps (small files: their time is the walk's Python, their results a few numbers).
 
 Strictness the fuzz tests (tests/test_fuzz_parsers.py) showed is needed: the version line must read
 ``# vtk DataFile Version M.m`` (on one it cannot parse, VTK 9 falls back to the old cell layout and
@@ -40,19 +61,26 @@ damaged name would drop an array silently (areas then come from the points, forc
 from __future__ import annotations
 
 import logging
+import multiprocessing as mp
 import os
 import re
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ..errors import ParseError
-from . import bad_char, series, step_from_name
+from . import bad_char, is_float, series, step_from_name
 
 __all__ = ["MeshStress", "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk",
-           "vtk_kind", "validate_legacy_vtk", "LegacyVtk"]
+           "read_particles_series", "vtk_kind", "validate_legacy_vtk", "LegacyVtk"]
 
 _TYPES = {
     "float": "f4", "double": "f8", "int": "i4", "unsigned_int": "u4", "long": "i8",
@@ -61,8 +89,19 @@ _TYPES = {
     "vtktypeuint32": "u4", "vtkidtype": "i8",
 }
 _CELL_KINDS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS")
-#: anything but the characters of C numbers (and nan/inf), in a run of ASCII tokens
-_NOT_NUMBER_CHAR = re.compile(r"[^0-9eE+\-. naifNAIF]")
+#: held while VTK reads (series may be read by threads)
+_VTK_LOCK = threading.Lock()
+#: the vtkPolyData method that returns each kind of cells
+_CELL_GETTERS = {"VERTICES": "GetVerts", "LINES": "GetLines", "POLYGONS": "GetPolys", "TRIANGLE_STRIPS": "GetStrips"}
+#: per integer type, the integers it holds that float64 (the tables' type) holds exactly too
+_INT_RANGES = {dt: (max(int(np.iinfo(dt).min), -2**53), min(int(np.iinfo(dt).max), 2**53))
+               for dt in set(_TYPES.values()) if dt is not None and dt[0] in "iu"}
+#: the characters of C numbers (and nan/inf): a numeric block's tokens hold no other
+_NUMBER_CHARS = b"0123456789eE+-.naifNAIF"
+#: the bytes of an ASCII VTK file that no character of :data:`demdeck.parsers.BAD_TEXT_CHAR` decodes from
+_PLAIN_ASCII = bytes(range(0x20, 0x7f)) + b"\t\n\r"
+#: an integer as C's printf writes it (the syntax pyarrow's integer parser takes)
+_C_INT = re.compile(r"-?[0-9]+", re.ASCII)
 #: the cell (or, with `output interpolate`, point) arrays `dump mesh/gran/VTK` writes in LIGGGHTS 3.8,
 #: for `stress id wear vel stresscomponents owner area aedges acorners nneighs` (checked by a run)
 MESH_ARRAYS = frozenset({"normal_stress_average", "shear_stress_average", "stress", "meshid", "wear", "owner",
@@ -78,10 +117,10 @@ class LegacyVtk:
     version: str
     binary: bool
     dataset: str
-    points: np.ndarray                     # (n, 3), float64 copy of the stored values
+    points: np.ndarray                     # (n, 3) float64: the values as the declared type holds them
     points_dtype: str                      # numpy code of the declared type ("f4" for LIGGGHTS)
     cells: dict[str, tuple[np.ndarray, np.ndarray]]   # kind -> (offsets, connectivity)
-    cell_data: dict[str, np.ndarray]       # name -> (n_cells,) or (n_cells, ncomp)
+    cell_data: dict[str, np.ndarray]       # name -> (n_cells,) or (n_cells, ncomp), float64 likewise
     point_data: dict[str, np.ndarray]
 
     @property
@@ -90,42 +129,60 @@ class LegacyVtk:
 
 
 class _Ascii:
-    """Token stream over the ASCII body of a legacy file, with line numbers for errors."""
+    """Token stream over the ASCII body of a legacy file, with line numbers for errors.
 
-    def __init__(self, path: Path, text: str, first_line: int):
+    pyarrow splits the body into tokens and parses each numeric block in C++ (correctly rounded;
+    on the C-number alphabet it takes exactly what Python's float() takes), so no number passes
+    through Python one by one.  The body holds no whitespace but space, tab, CR and LF here
+    (:func:`bad_char` ran first), where pyarrow and ``bytes.split`` cut the same tokens.
+    """
+
+    def __init__(self, path: Path, data: bytes, start: int, first_line: int):
         self.path = path
-        self.text = text
+        self.body = memoryview(data)[start:]  # UTF-8; first_line is its first line
         self.first_line = first_line
-        self.toks = text.split()
+        # data[start:] as one string, without copying it; the split gives an empty token before leading
+        # and after trailing whitespace (str.split gives none)
+        body = pa.LargeStringArray.from_buffers(1, pa.py_buffer(np.array([start, len(data)], np.int64)),
+                                                pa.py_buffer(data))
+        toks = pc.ascii_split_whitespace(body).flatten()
+        lo, hi = 0, len(toks)
+        if hi and toks[0].as_py() == "":
+            lo = 1
+        if hi > lo and toks[hi - 1].as_py() == "":
+            hi -= 1
+        self.toks = toks.slice(lo, hi - lo)
+        self.n = len(self.toks)
         self.i = 0
 
     def line(self) -> int | None:
         """Line of the current token (computed only when an error is reported)."""
-        if not self.toks:
+        if not self.n:
             return self.first_line
-        target = min(self.i, len(self.toks) - 1)
+        target = min(self.i, self.n - 1)
         seen = 0
-        for k, line in enumerate(self.text.split("\n")):
+        body = self.body.tobytes()
+        for k, line in enumerate(body.split(b"\n")):
             seen += len(line.split())
             if seen > target:
                 return self.first_line + k
-        return self.first_line + self.text.count("\n")
+        return self.first_line + body.count(b"\n")
 
     def fail(self, msg: str):
         raise ParseError(self.path, msg, self.line())
 
     def at_end(self) -> bool:
-        return self.i >= len(self.toks)
+        return self.i >= self.n
 
     def word(self, what: str) -> str:
         if self.at_end():
             self.fail(f"file ends where {what} was expected (truncated)")
-        w = self.toks[self.i]
+        w = self.toks[self.i].as_py()
         self.i += 1
         return w
 
     def peek(self) -> str | None:
-        return None if self.at_end() else self.toks[self.i]
+        return None if self.at_end() else self.toks[self.i].as_py()
 
     def integer(self, what: str) -> int:
         w = self.word(what)
@@ -140,27 +197,51 @@ class _Ascii:
         return v
 
     def values(self, n: int, dtype: str, what: str) -> np.ndarray:
-        left = len(self.toks) - self.i
+        """The next `n` tokens as numbers of the declared type (as float64): floats in C syntax, rounded
+        to single precision for "f4"; integers in C integer syntax, in the range of their type."""
+        left = self.n - self.i
         if left < n:
-            self.i = len(self.toks)
+            self.i = self.n
             self.fail(f"{what}: {n} values declared, the file ends after {left} (truncated)")
-        chunk = self.toks[self.i:self.i + n]
-        bad = _NOT_NUMBER_CHAR.search(" ".join(chunk))
-        try:
-            if bad is not None:  # numpy (like Python) would take '1_0' as 10, and Unicode digits
-                raise ValueError(bad.group())
-            arr = np.array(chunk, dtype=np.float64)
-        except ValueError:
-            for k, t in enumerate(chunk):
-                if _NOT_NUMBER_CHAR.search(t) or not _is_number(t):
-                    self.i += k
-                    self.fail(f"{what}: {t!r} is not a number")
-            raise
-        if dtype[0] in "iu":
-            if not np.all(np.isfinite(arr)) or not np.all(arr == np.round(arr)):
-                self.fail(f"{what}: non-integer value in an integer array")
+        chunk = self.toks.slice(self.i, n)
+        offsets = np.frombuffer(chunk.buffers()[1], dtype=np.int64)
+        chars = chunk.buffers()[2][offsets[chunk.offset]:offsets[chunk.offset + n]].to_pybytes() if n else b""
+        arr = None
+        # numpy and Python would take '1_0' as 10, and Unicode digits: only the C-number alphabet passes
+        if not chars.translate(None, _NUMBER_CHARS):
+            try:
+                if dtype[0] in "iu":
+                    ints = pc.cast(chunk, pa.int64()).to_numpy(zero_copy_only=False)
+                    lo, hi = _INT_RANGES[dtype]
+                    if not n or (ints.min() >= lo and ints.max() <= hi):
+                        arr = ints.astype(np.float64)
+                else:
+                    arr = pc.cast(chunk, pa.float64()).to_numpy(zero_copy_only=False, writable=True)
+                    if dtype == "f4":
+                        with np.errstate(over="ignore"):  # beyond single precision: inf, as the type holds it
+                            arr = arr.astype(np.float32).astype(np.float64)
+            except pa.ArrowInvalid:
+                pass
+        if arr is None:
+            self._diagnose(chunk, dtype, what)
         self.i += n
         return arr
+
+    def _diagnose(self, chunk, dtype: str, what: str):
+        """Fail at the first token of `chunk` that is not a number of type `dtype`."""
+        lo, hi = _INT_RANGES.get(dtype, (None, None))
+        for k, t in enumerate(chunk.to_pylist()):
+            if not is_float(t):
+                msg = f"{what}: {t!r} is not a number"
+            elif lo is not None and _C_INT.fullmatch(t) is None:
+                msg = f"{what}: {t!r} is not an integer (as C writes one), in an integer array"
+            elif lo is not None and not lo <= int(t) <= hi:
+                msg = f"{what}: {t} is out of range for its type (or beyond 2**53)"
+            else:
+                continue
+            self.i += k
+            self.fail(msg)
+        self.fail(f"{what}: values that are not numbers of type {dtype}")
 
 
 class _Binary:
@@ -228,14 +309,6 @@ class _Binary:
         return arr
 
 
-def _is_number(t: str) -> bool:
-    try:
-        float(t)
-        return True
-    except ValueError:
-        return False
-
-
 def _indices(stream, arr: np.ndarray, what: str) -> np.ndarray:
     """Cell offsets or point indices as int64: finite whole numbers in range (a damaged type may have made
     them floats)."""
@@ -301,11 +374,14 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
     if binary:
         s = _Binary(path, data, head_end)
     else:
-        body = data[head_end:].decode("ascii", errors="replace")
-        bad = bad_char(body)
-        if bad is not None:  # VTK (C isspace) and Python would read "0.52" damaged to "0.5\x0c" as 0.5
-            raise ParseError(path, f"the character {bad[1]!r} in an ASCII VTK file", bad[0] + 4)
-        s = _Ascii(path, body, 5)
+        body, start = data, head_end
+        if data.translate(None, _PLAIN_ASCII):  # a byte other than printable ASCII, tab, CR, LF: look closer
+            text = data[head_end:].decode("ascii", errors="replace")
+            bad = bad_char(text)
+            if bad is not None:  # VTK (C isspace) and Python would read "0.52" damaged to "0.5\x0c" as 0.5
+                raise ParseError(path, f"the character {bad[1]!r} in an ASCII VTK file", bad[0] + 4)
+            body, start = text.encode(), 0  # other non-ASCII bytes as U+FFFD: never part of a number or keyword
+        s = _Ascii(path, body, start, 5)
     new_cells = not version.startswith(("1.", "2.", "3.", "4."))
 
     points = None
@@ -421,40 +497,59 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
     return LegacyVtk(path, version, binary, dataset, points, points_dtype, cells, cell_data, point_data)
 
 
-def _pyvista_read(path: Path):
+def _vtk_read(path: Path):
+    """The file as VTK's legacy reader reads it: the vtkDataSetReader that ``pyvista.read`` sets up,
+    without pyvista's wrapping (a third of the time); VTK's errors become the ParseError."""
     import pyvista as pv
+    from vtkmodules.vtkCommonDataModel import vtkPolyData
+    from vtkmodules.vtkIOLegacy import vtkDataSetReader
 
-    muted = logging.root.manager.disable
-    logging.disable(logging.CRITICAL)  # pyvista logs VTK's pipeline errors too; they become the ParseError
-    try:
-        with pv.vtk_verbosity("off"), pv.VtkErrorCatcher(send_to_logging=False) as catcher:
-            try:
-                mesh = pv.read(path)
-            except Exception as e:  # VTK/pyvista raise various types on bad files
-                raise ParseError(path, f"pyvista could not read the file: {e}") from None
-    finally:
-        logging.disable(muted)
+    with _VTK_LOCK:  # the error catcher, VTK's verbosity and logging.disable are global
+        muted = logging.root.manager.disable
+        logging.disable(logging.CRITICAL)  # pyvista logs VTK's pipeline errors too; they become the ParseError
+        try:
+            with pv.vtk_verbosity("off"), pv.VtkErrorCatcher(send_to_logging=False) as catcher:
+                try:
+                    reader = vtkDataSetReader()
+                    reader.SetFileName(str(path))
+                    for what in ("Scalars", "ColorScalars", "Normals", "TCoords", "Vectors", "Fields", "Tensors"):
+                        getattr(reader, f"ReadAll{what}On")()
+                    reader.Update()
+                    data = reader.GetOutput()
+                except Exception as e:  # VTK raises various types on bad files
+                    raise ParseError(path, f"VTK could not read the file: {e}") from None
+        finally:
+            logging.disable(muted)
     if catcher.error_events:
         ev = catcher.error_events[0]
         text = str(getattr(ev, "alert", None) or getattr(ev, "message", None) or ev).strip()
         raise ParseError(path, f"VTK reader error: {text}")
-    return mesh
+    if not isinstance(data, vtkPolyData):
+        raise ParseError(path, "VTK read no POLYDATA from the file")
+    return data
 
 
-def _check_same(path: Path, ref: LegacyVtk, mesh) -> None:
-    """pyvista's result must match the file's own structure, value for value."""
-    if mesh.n_points != ref.n_points:
-        raise ParseError(path, f"pyvista read {mesh.n_points} points, the file declares {ref.n_points}")
-    expected = ref.points.astype(ref.points_dtype).astype(np.float64)
-    if ref.n_points and not np.array_equal(np.asarray(mesh.points, dtype=np.float64), expected):
-        raise ParseError(path, "pyvista's points differ from the file's values")
-    for where, ours, theirs in (("cell", ref.cell_data, mesh.cell_data), ("point", ref.point_data, mesh.point_data)):
+def _check_same(path: Path, ref: LegacyVtk, data) -> None:
+    """What VTK read must be the walk's, value for value: points, cells and every array."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    if data.GetNumberOfPoints() != ref.n_points:
+        raise ParseError(path, f"VTK read {data.GetNumberOfPoints()} points, the file declares {ref.n_points}")
+    if ref.n_points and not np.array_equal(vtk_to_numpy(data.GetPoints().GetData()), ref.points, equal_nan=True):
+        raise ParseError(path, "VTK's points differ from the file's values")
+    for kw, (offsets, conn) in ref.cells.items():
+        cells = getattr(data, _CELL_GETTERS[kw])()
+        if not (np.array_equal(vtk_to_numpy(cells.GetOffsetsArray()), offsets)
+                and np.array_equal(vtk_to_numpy(cells.GetConnectivityArray()), conn)):
+            raise ParseError(path, f"VTK's {kw} cells differ from the file's")
+    for where, ours, theirs in (("cell", ref.cell_data, data.GetCellData()),
+                                ("point", ref.point_data, data.GetPointData())):
         for name, vals in ours.items():
-            if name not in theirs:
-                raise ParseError(path, f"pyvista did not read {where} array {name!r}")
-            got = np.asarray(theirs[name], dtype=np.float64)
-            if got.shape != vals.shape or not np.allclose(got, vals, rtol=1e-12, atol=0.0, equal_nan=True):
-                raise ParseError(path, f"pyvista's {where} array {name!r} differs from the file's values")
+            arr = theirs.GetArray(name)
+            if arr is None:
+                raise ParseError(path, f"VTK did not read {where} array {name!r}")
+            if not np.array_equal(vtk_to_numpy(arr), vals, equal_nan=True):
+                raise ParseError(path, f"VTK's {where} array {name!r} differs from the file's values")
 
 
 def vtk_kind(path: str | os.PathLike) -> str:
@@ -489,14 +584,10 @@ def vtk_kind(path: str | os.PathLike) -> str:
         raise ParseError(path, f"cannot read file: {e.strerror or e}") from None
 
 
-def read_mesh_vtk(path: str | os.PathLike):
-    """Read a mesh dump (``dump mesh/gran/VTK ... stress``) with pyvista, validated; returns PolyData.
-
-    Raises ParseError if the file is damaged, holds no triangles, or lacks ``normal_stress_average``
-    / ``shear_stress_average``.
-    """
-    path = Path(path)
-    ref = validate_legacy_vtk(path)
+def _mesh_dump(ref: LegacyVtk) -> LegacyVtk:
+    """The walk of a mesh dump, refused unless it holds triangles only, only the arrays LIGGGHTS writes,
+    and both stress arrays."""
+    path = ref.path
     if "POLYGONS" not in ref.cells or len(ref.cells["POLYGONS"][0]) < 2:
         raise ParseError(path, "no POLYGONS: not a mesh dump (a particle dump?)")
     offsets = ref.cells["POLYGONS"][0]
@@ -514,9 +605,30 @@ def read_mesh_vtk(path: str | os.PathLike):
     for name in ("normal_stress_average", "shear_stress_average"):
         if name not in ref.cell_data:
             raise ParseError(path, f"no cell array {name!r}: dump the mesh with the 'stress' keyword")
-    mesh = _pyvista_read(path)
-    _check_same(path, ref, mesh)
-    return mesh
+    return ref
+
+
+def _of_record(ref: LegacyVtk) -> LegacyVtk:
+    """The walk, its numbers now those of record (see the module docstring): for a BINARY dump, VTK
+    reads it and must give the walk's numbers; an ASCII dump's are the walk's own."""
+    if ref.binary:
+        _check_same(ref.path, ref, _vtk_read(ref.path))
+    return ref
+
+
+def read_mesh_vtk(path: str | os.PathLike):
+    """Read a mesh dump (``dump mesh/gran/VTK ... stress``) with VTK, validated; returns pyvista's PolyData.
+
+    Raises ParseError if the file is damaged, holds no triangles, or lacks ``normal_stress_average``
+    / ``shear_stress_average``.
+    """
+    import pyvista as pv
+
+    path = Path(path)
+    ref = _mesh_dump(validate_legacy_vtk(path))
+    data = _vtk_read(path)
+    _check_same(path, ref, data)
+    return pv.wrap(data)
 
 
 @dataclass(frozen=True)
@@ -548,14 +660,13 @@ def triangle_areas(points: np.ndarray, conn: np.ndarray) -> np.ndarray:
 def mesh_stress(path: str | os.PathLike) -> MeshStress:
     """Area-weighted normal and shear stress, total area and cell count of one mesh dump."""
     path = Path(path)
-    mesh = read_mesh_vtk(path)
-    cd = mesh.cell_data
+    ref = _of_record(_mesh_dump(validate_legacy_vtk(path)))
+    points, cd, conn = ref.points, ref.cell_data, ref.cells["POLYGONS"][1]
     if "area" in cd:
         area = np.asarray(cd["area"], dtype=np.float64)
         from_file = True
     else:
-        conn = np.asarray(mesh.faces).reshape(-1, 4)[:, 1:]
-        area = triangle_areas(mesh.points, conn)
+        area = triangle_areas(points, conn)
         from_file = False
     total = float(area.sum())
     if not np.isfinite(total) or total <= 0:
@@ -568,27 +679,125 @@ def mesh_stress(path: str | os.PathLike) -> MeshStress:
             vec = np.asarray(cd["stress"], dtype=np.float64).reshape(-1, 3)
             force = tuple(float(v) for v in (vec * area[:, None]).sum(axis=0))
         normal, shear = float((sn * area).sum() / total), float((st * area).sum() / total)
-    return MeshStress(path=path, step=step_from_name(path), n_cells=int(mesh.n_cells), area_m2=total,
+    return MeshStress(path=path, step=step_from_name(path), n_cells=len(conn) // 3, area_m2=total,
                       normal_stress_pa=normal, shear_stress_pa=shear, area_from_file=from_file, force_n=force)
 
 
-def mesh_stress_series(files: str | list[tuple[int, Path]], base: str | os.PathLike = ".") -> pd.DataFrame:
+#: what reading a dump costs, roughly, per file and per byte (ASCII; binary costs about half per byte),
+#: and the least work, in seconds, worth a pool of workers: on a series expected to take less, starting
+#: the pool (about 30 ms for two processes) and sharing out the files cost about what it saves
+#: (see BENCHMARKS.md, "Parsing")
+READ_COST_S = (0.5e-3, 10e-9)
+PARALLEL_MIN_S = 0.1
+
+
+def _items(files: str | list[tuple[int, Path]], base: str | os.PathLike) -> list[tuple[int, Path]]:
+    return series(files, base) if isinstance(files, str) else sorted(files)
+
+
+def _expected_s(paths: list[Path]) -> float:
+    """What reading `paths` in this process would take, roughly (:data:`READ_COST_S`)."""
+    size = 0
+    for p in paths:
+        try:
+            size += os.stat(p).st_size
+        except OSError:
+            pass  # reading it raises the ParseError that names it
+    return READ_COST_S[0] * len(paths) + READ_COST_S[1] * size
+
+
+def _read_chunk(fn, paths: list[Path]):
+    """`fn` of each path, in a worker process.  A ParseError comes back as (path, line, text): its
+    constructor's arguments do not survive pickling."""
+    done = []
+    for p in paths:
+        try:
+            done.append(fn(p))
+        except ParseError as e:
+            return done, (e.path, e.line, str(e))
+    return done, None
+
+
+def _map_files(fn, paths: list[Path], workers: int | None, *, threads: bool = False):
+    """`fn` of every file, in order, by a pool of ``workers`` (default: one per core) where the files are
+    large enough together to pay for it; a damaged file raises the ParseError naming it, the first in
+    series order, as a serial read does.
+
+    Threads where `fn` spends its time in pyarrow (which runs without the GIL) and returns large arrays:
+    a process would send them back through a pipe, at about 2 ms per MB here, more than it saves.
+    Processes where `fn` is Python and returns little (Linux only: the fork start, where the workers
+    inherit what this process has loaded and the caller's script is not imported again).
+    """
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 2 or len(paths) < 2 or _expected_s(paths) < PARALLEL_MIN_S:
+        return [fn(p) for p in paths]
+    if threads:
+        with ThreadPoolExecutor(min(workers, len(paths))) as pool:
+            return list(pool.map(fn, paths))
+    if not sys.platform.startswith("linux"):
+        return [fn(p) for p in paths]
+    size = -(-len(paths) // (4 * workers))  # about 4 chunks per worker: balanced, and few round trips
+    chunks = [paths[k:k + size] for k in range(0, len(paths), size)]
+    out = []
+    with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=mp.get_context("fork")) as pool:
+        for done, error in pool.map(partial(_read_chunk, fn), chunks):
+            out += done
+            if error is not None:
+                pool.shutdown(cancel_futures=True)
+                err = ParseError(error[0], "", error[1])
+                err.args = (error[2],)
+                raise err
+    return out
+
+
+def mesh_stress_series(files: str | list[tuple[int, Path]], base: str | os.PathLike = ".", *,
+                       workers: int | None = None) -> pd.DataFrame:
     """:func:`mesh_stress` of every file of a series, one row per step, sorted numerically by step.
 
     ``files`` is a dump pattern (``"post/mesh_lower_*.vtk"``, relative to ``base``) or the
     ``(step, path)`` list of :func:`demdeck.parsers.series`.  Columns: step, normal_stress_pa,
-    shear_stress_pa, area_m2, n_cells.
+    shear_stress_pa, area_m2, n_cells.  A large series is read by ``workers`` processes (default: one
+    per core; 1 reads it here); a damaged file raises the ParseError naming it, as a serial read does.
     """
-    items = series(files, base) if isinstance(files, str) else sorted(files)
-    rows = []
-    for step, p in items:
-        ms = mesh_stress(p)
-        rows.append((step, ms.normal_stress_pa, ms.shear_stress_pa, ms.area_m2, ms.n_cells))
+    items = _items(files, base)
+    stresses = _map_files(mesh_stress, [p for _, p in items], workers)
+    rows = [(step, ms.normal_stress_pa, ms.shear_stress_pa, ms.area_m2, ms.n_cells)
+            for (step, _), ms in zip(items, stresses)]
     df = pd.DataFrame(rows, columns=["step", "normal_stress_pa", "shear_stress_pa", "area_m2", "n_cells"])
     return df.astype({"step": np.int64, "n_cells": np.int64})
 
 
 _VECTOR_SUFFIX = ("x", "y", "z")
+
+
+def _columns(step, points: np.ndarray, point_data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The table's columns; `step` is one step or one per point."""
+    cols: dict[str, np.ndarray] = {"step": np.broadcast_to(np.asarray(step, dtype=np.int64), len(points)).copy(),
+                                   "x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
+    for name, arr in point_data.items():
+        if arr.ndim == 1:
+            cols[name] = arr.astype(np.int64) if name in ("id", "type") else arr
+        else:
+            suffixes = _VECTOR_SUFFIX if arr.shape[1] == 3 else [f"_{k}" for k in range(arr.shape[1])]
+            for k, suf in enumerate(suffixes):
+                cols[f"{name}{suf}"] = arr[:, k]
+    return cols
+
+
+def _particles(path: str | os.PathLike, require_attributes: bool = True) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The points (n, 3) and point arrays of a particle dump, validated."""
+    path = Path(path)
+    ref = validate_legacy_vtk(path)
+    if "POLYGONS" in ref.cells:
+        raise ParseError(path, "has POLYGONS: a mesh dump, not a particle dump")
+    n = ref.n_points
+    if n:
+        if "VERTICES" not in ref.cells or len(ref.cells["VERTICES"][0]) - 1 != n:
+            raise ParseError(path, "particle dump must have one VERTICES cell per point")
+        if require_attributes and not ref.point_data:
+            raise ParseError(path, "particle dump has no attribute arrays (truncated after its cells?)")
+        _of_record(ref)
+    return ref.points.reshape(n, 3), ref.point_data
 
 
 def read_particles_vtk(path: str | os.PathLike, *, require_attributes: bool = True) -> pd.DataFrame:
@@ -602,30 +811,25 @@ def read_particles_vtk(path: str | os.PathLike, *, require_attributes: bool = Tr
     A file with points but no attribute arrays is refused (``require_attributes``): a file cut right
     after its cell section is otherwise indistinguishable from a dump of positions only.
     """
-    path = Path(path)
-    ref = validate_legacy_vtk(path)
-    if "POLYGONS" in ref.cells:
-        raise ParseError(path, "has POLYGONS: a mesh dump, not a particle dump")
-    n = ref.n_points
-    if n:
-        if "VERTICES" not in ref.cells or len(ref.cells["VERTICES"][0]) - 1 != n:
-            raise ParseError(path, "particle dump must have one VERTICES cell per point")
-        if require_attributes and not ref.point_data:
-            raise ParseError(path, "particle dump has no attribute arrays (truncated after its cells?)")
-        mesh = _pyvista_read(path)
-        _check_same(path, ref, mesh)
-        pts = np.asarray(mesh.points, dtype=np.float64)
-        data = {k: np.asarray(mesh.point_data[k]) for k in ref.point_data}
-    else:
-        pts = np.zeros((0, 3))
-        data = {}
-    cols: dict[str, np.ndarray] = {"step": np.full(n, step_from_name(path), dtype=np.int64),
-                                   "x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2]}
-    for name, arr in data.items():
-        if arr.ndim == 1:
-            cols[name] = arr.astype(np.int64) if name in ("id", "type") else arr.astype(np.float64)
-        else:
-            suffixes = _VECTOR_SUFFIX if arr.shape[1] == 3 else [f"_{k}" for k in range(arr.shape[1])]
-            for k, suf in enumerate(suffixes):
-                cols[f"{name}{suf}"] = arr[:, k].astype(np.float64)
-    return pd.DataFrame(cols)
+    return pd.DataFrame(_columns(step_from_name(path), *_particles(path, require_attributes)), copy=False)
+
+
+def read_particles_series(files: str | list[tuple[int, Path]], base: str | os.PathLike = ".", *,
+                          workers: int | None = None) -> pd.DataFrame:
+    """:func:`read_particles_vtk` of every file of a series, as one table sorted by step (dumps written
+    before any particle exists add no rows).  ``files`` and ``workers`` as for
+    :func:`mesh_stress_series`.  Raises ParseError naming a file whose arrays differ from the others'.
+    """
+    items = _items(files, base)
+    read = _map_files(_particles, [p for _, p in items], workers, threads=True)
+    full = [(step, p, pts, data) for (step, p), (pts, data) in zip(items, read) if len(pts)]
+    if not full:
+        return pd.DataFrame(_columns(0, np.zeros((0, 3)), {}))
+    layout = [(k, v.shape[1:]) for k, v in full[0][3].items()]
+    for _, p, _, data in full:
+        if [(k, v.shape[1:]) for k, v in data.items()] != layout:
+            raise ParseError(p, f"its arrays ({', '.join(data)}) differ from those of {Path(full[0][1]).name}")
+    step = np.repeat([step for step, *_ in full], [len(pts) for _, _, pts, _ in full])
+    points = np.concatenate([pts for _, _, pts, _ in full])
+    data = {k: np.concatenate([d[k] for *_, d in full]) for k, _ in layout}
+    return pd.DataFrame(_columns(step, points, data), copy=False)
