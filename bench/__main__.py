@@ -9,6 +9,7 @@ BENCHES = {
     "overhead": "bench.bench_overhead",
     "cost": "bench.bench_cost",
     "outputs": "bench.bench_outputs",
+    "parsing": "bench.bench_parsing",
     "engines": "bench.bench_engines",
     "sweep": "bench.bench_sweep",
     "reliability": "bench.reliability",
