@@ -312,14 +312,17 @@ def _copy_run(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("how", ["deleted", "truncated", "replaced"])
 def test_vtk_dump_changes_while_it_is_parsed(tmp_path, monkeypatch, how):
-    """Between the structural check and pyvista's read (the window a sweep writing into the same folder
-    opens), a dump disappears, is cut, or is replaced by another step's dump: ParseError naming it."""
+    """Between the structural check and VTK's read of a binary dump (the window a sweep writing into the
+    same folder opens), a dump disappears, is cut, or is replaced by another step's dump: ParseError
+    naming it. (ASCII dumps are read once, by the check itself: no window.)"""
+    from demdeck.parsers import series
     from demdeck.parsers import vtk as vtk_mod
 
-    run = _copy_run(tmp_path)
-    victim = run / "post/mesh_upper_40000.vtk"
-    other = (run / "post/mesh_upper_44000.vtk").read_bytes()
-    real = vtk_mod._pyvista_read
+    run = tmp_path / "bin"
+    shutil.copytree(DATA / "vtk_binary", run)
+    victim = run / "mesh_upper_bin_40000.vtk"
+    other = (run / "mesh_upper_bin_80000.vtk").read_bytes()
+    real = vtk_mod._vtk_read
 
     def racing(path):
         if Path(path) == victim:
@@ -331,9 +334,9 @@ def test_vtk_dump_changes_while_it_is_parsed(tmp_path, monkeypatch, how):
                 victim.write_bytes(other)
         return real(path)
 
-    monkeypatch.setattr(vtk_mod, "_pyvista_read", racing)
+    monkeypatch.setattr(vtk_mod, "_vtk_read", racing)
     with pytest.raises(ParseError) as e:
-        stress_table(run)
+        vtk_mod.mesh_stress_series(series("mesh_upper_bin_*.vtk", run), workers=1)
     assert e.value.path == str(victim)
 
 
