@@ -77,8 +77,8 @@ def _running_with_engine(out: Path):
                 rec = json.loads(p.read_text())
             except ValueError:
                 continue
-            if len(rec.get("children", [])) >= 2 and (out / "cases" / p.stem / "outputs.json").exists():
-                recs.append(rec)   # children: the version probe and the engine itself
+            if rec.get("children") and (out / "cases" / p.stem / "outputs.json").exists():
+                recs.append(rec)   # children: the engine
     return recs
 
 
