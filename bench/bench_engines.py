@@ -147,6 +147,15 @@ def main(argv: list[str] | None = None) -> None:
     load_note = (f"Load average (1 min) during the runs: {min(LOADS):.1f} to {max(LOADS):.1f} on {cores} cores"
                  + (" - **the machine was shared with other work: the 2-rank numbers (and the spread) are "
                     "not the engines' own; rerun on an idle machine**." if busy else "."))
+    gain = {(ph, eng): statistics.median(speeds[(ph, eng, 2)]) / statistics.median(speeds[(ph, eng, 1)])
+            for ph in cases for eng in ENGINES}
+    ranks_note = (f"Two ranks: the jammed pack, where a loaded run spends most of its time, runs "
+                  f"{gain[('dense', 'liggghts')]:.2f}x faster on LIGGGHTS and {gain[('dense', 'lammps')]:.2f}x on "
+                  f"LAMMPS; the loose grains gain {gain[('loose', 'liggghts')]:.2f}x and "
+                  f"{gain[('loose', 'lammps')]:.2f}x: a loose step of {atoms['loose']:,} grains is so cheap "
+                  f"({1e6 * atoms['loose'] / statistics.median(speeds[('loose', 'liggghts', 1)]):.0f} µs on "
+                  f"LIGGGHTS) that exchanging the ranks' border grains every step costs about what the second "
+                  f"core saves. `--np 2` pays on loaded packs; demdeck picks the grid, the user the ranks.")
     table = markdown_table(["phase", "grains", "ranks", "LIGGGHTS M particle-steps/s (min-max, vs 1 rank)",
                             "LAMMPS M particle-steps/s (min-max, vs 1 rank)", "LIGGGHTS / LAMMPS"], rows)
     body = f"""## Engine speed: LIGGGHTS 3.8 and the LAMMPS wheel on the same scene
@@ -158,6 +167,8 @@ and start-up excluded); medians of {args.repeats} paired runs, ratios = medians 
 2 ranks use demdeck's processor grid (never split along the loading axis z).
 
 {table}
+
+{ranks_note}
 
 {load_note}
 

@@ -9,6 +9,7 @@ The stress table of `default` is checked to be complete (averaged forces at ever
 
 from __future__ import annotations
 
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -21,14 +22,15 @@ from demdeck.tables import stress_table
 from .common import ROOT, markdown_table, median, write_section
 
 PROPPANT = ROOT / "studies/proppant_compression.toml"
-SHORT = ['stages=[{name="fill", steps=100}, {name="load", steps=40000, closure_stress_psi=2000}]']
+#: the fill, the platen's approach (about 66,000 steps) and 14,000 steps of the loaded pack
+SHORT = ['stages=[{name="fill", steps=100}, {name="load", steps=80000, closure_stress_psi=2000}]']
 SETTINGS = {
     "bare": ["outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0"],
     "default": [],
     "every100": ["outputs.mesh_vtk_every_steps=100", "outputs.wall_stl_every_steps=100",
                  "outputs.particles_vtk_every_steps=100"],
 }
-REPEATS = 3
+REPEATS = 7  # 10-s runs on a noisy machine: a few per cent of scatter per pair
 
 
 def main() -> None:
@@ -48,12 +50,16 @@ def main() -> None:
                     size_default = sum(p.stat().st_size for p in (out / "post").iterdir())
                 if name == "every100" and rep == 0:
                     size_100 = sum(p.stat().st_size for p in (out / "post").iterdir())
+                shutil.rmtree(out)  # every100 writes 140 MB a run
     rows = []
     for name in SETTINGS:
-        ratio = median([t / b for t, b in zip(times[name], times["bare"])])
-        rows.append([name, f"{median(times[name]):.2f}", f"{100 * (ratio - 1):+.1f} %"])
-    body = ("## Output cost\n\nProppant scene, 40,100 steps of ~1400 grains, LIGGGHTS on one core; cost = median "
-            "of the paired ratios to the bare run:\n\n" + markdown_table(["outputs", "wall s", "cost"], rows)
+        ratios = [t / b for t, b in zip(times[name], times["bare"])]
+        rows.append([name, f"{median(times[name]):.2f}", f"{100 * (median(ratios) - 1):+.1f} %",
+                     f"{100 * (min(ratios) - 1):+.1f} to {100 * (max(ratios) - 1):+.1f} %"])
+    body = ("## Output cost\n\nProppant scene, 80,100 steps of ~1400 grains (the fill, the platen's approach and "
+            "14,000 steps of the loaded pack), LIGGGHTS on one core, the settings run in turn "
+            f"{REPEATS} times; cost = median of the paired ratios to the bare run:\n\n"
+            + markdown_table(["outputs", "wall s", "cost", "range of the pairs"], rows)
             + f"\n\nAim: the default outputs under 5 % while the full stress table is produced "
               f"({'met' if median([t / b for t, b in zip(times['default'], times['bare'])]) < 1.05 else 'missed'}). "
               f"Bytes written: default {size_default / 1e6:.2f} MB, every100 {size_100 / 1e6:.1f} MB.")

@@ -101,6 +101,8 @@ def main(argv: list[str] | None = None) -> None:
     med = lambda key: statistics.median(p[key] for p in pairs)  # noqa: E731
     eff, best, cached_med = med("efficiency"), med("best"), statistics.median(cached)
     rel = study.relative_to(ROOT) if study.is_relative_to(ROOT) else study
+    slowdown = med("engine_in_parallel") / med("engine_sum")
+    ceiling = min(best, best / slowdown)  # what the schedule allows once two engines slow each other
     body = (f"## Sweep: parallel efficiency and cached re-run\n\n"
             f"`{rel}` ({n_cases} cases, LIGGGHTS, one rank each) on the local pool; medians of "
             f"{len(pairs)} pair(s) of runs (single runs, then the sweep).\n\n"
@@ -112,8 +114,8 @@ def main(argv: list[str] | None = None) -> None:
                  ["parallel efficiency = sum / (2 x sweep wall)", f"{100 * eff:.1f} %", "≥ 95 %",
                   "met" if eff >= AIM_EFFICIENCY else "missed"],
                  ["best a 2-worker schedule of these cases allows", f"{100 * best:.1f} %", "", ""],
-                 ["engine time of the cases when run two at a time / alone",
-                  f"{med('engine_in_parallel') / med('engine_sum'):.3f}", "", ""],
+                 ["engine time of the cases when run two at a time / alone", f"{slowdown:.3f}", "", ""],
+                 ["ceiling on this machine = best schedule / that slowdown", f"{100 * ceiling:.1f} %", "", ""],
                  [f"fully cached re-run of the {n_cases} done cases (median of 5)", f"{cached_med:.2f} s",
                   "< 2 s", "met" if cached_med < AIM_CACHED_S else "missed"]])
             + "\n\nPer case (seconds; medians over the pairs):\n\n"
@@ -123,8 +125,10 @@ def main(argv: list[str] | None = None) -> None:
                                f"{statistics.median(r[2] for r in rs):.1f}"] for cid, rs in rows.items()])
             + f"\n\nLoad average (1 min) before each phase: {', '.join(f'{x:.2f}' for x in loads)}. "
               f"The engine-time ratio shows what running two engines at once costs each of them on this "
-              f"machine (shared caches and memory bandwidth, or other work); the gap between the "
-              f"efficiency and the best schedule is the pool's own overhead and ordering.")
+              f"machine (shared caches and memory bandwidth, or other work): no pool can beat the ceiling it "
+              f"sets, and {'the aim of 95 % lies above it here' if ceiling < AIM_EFFICIENCY else 'it leaves room for the aim'}. "
+              f"The gap between the efficiency and the ceiling, {100 * (ceiling - eff):.1f} points, is the "
+              f"pool's own overhead and the order of the cases.")
     command = ("python -m bench sweep" if study == STUDY and args.repeats == 1
                else f"python -m bench.bench_sweep --study {rel} --repeats {args.repeats}")
     write_section("sweep", body, command)

@@ -20,6 +20,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,8 +39,32 @@ from demdeck.scene import load_scene  # noqa: E402
 DOCS = ROOT / "docs"
 TOL = 0.01
 NO_PLATEN_DUMPS = ("outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0")
-#: the machine counts as idle below this 1-minute load average (per core)
+#: the machine counts as idle below this 1-minute load average (per core) before the runs; during them,
+#: their own engine adds about 1
 IDLE_LOAD_PER_CORE = 0.25
+#: how long to wait for an idle machine before starting (the 1-minute load average lags what ran before)
+WAIT_IDLE_S = 180
+
+
+class LoadSampler(threading.Thread):
+    """The 1-minute load average every 10 s while the runs go on."""
+
+    def __init__(self):
+        super().__init__(daemon=True)
+        self.samples: list[float] = []
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.wait(10.0):
+            self.samples.append(os.getloadavg()[0])
+
+
+def wait_for_idle(limit_s: float) -> tuple[float, ...]:
+    idle = IDLE_LOAD_PER_CORE * (os.cpu_count() or 1)
+    t0 = time.monotonic()
+    while os.getloadavg()[0] > idle and time.monotonic() - t0 < limit_s:
+        time.sleep(5.0)
+    return os.getloadavg()
 
 
 @dataclass(frozen=True)
@@ -260,16 +285,20 @@ def header(plan: Plan, cmds: dict[str, list[str]], particles: int, load: tuple[f
             f"1). The commands, each setting run alone:\n\n```\nSHORT={shlex.quote(short)}\n{lines}\n```\n")
 
 
-def caveats(load: tuple[float, ...], minutes: float) -> str:
+def caveats(load: tuple[float, ...], during: list[float], minutes: float) -> str:
     cores = os.cpu_count() or 1
-    idle = load[0] <= IDLE_LOAD_PER_CORE * cores
-    state = ("" if idle else f" **The machine was not idle (1-minute load average {load[0]:.2f} on {cores} cores): "
-             f"the wall times are contaminated; rerun `make tradeoff-docs` on an idle machine.**")
+    limit = IDLE_LOAD_PER_CORE * cores
+    idle = load[0] <= limit and max(during, default=0.0) <= 1.0 + limit
+    seen = (f"; during the runs (their own engine adds about 1) {min(during):.2f}-{max(during):.2f}"
+            if during else "")
+    state = (f" 1-minute load average before the runs {load[0]:.2f}{seen} on {cores} cores"
+             + ("." if idle else ": **the machine was not idle, the wall times are contaminated; rerun "
+                                 "`make tradeoff-docs` on an idle machine.**"))
     return ("## Caveats\n\n"
             f"- Every run ran alone (`--jobs 1`; the feature variants one at a time); the whole regeneration took "
             f"{minutes:.1f} minutes.{state}\n"
-            "- Wall times include each engine's start-up (a few seconds): the shortest runs' times are "
-            "mostly start-up. Steps are the load-independent cost (they scale as 1/fraction and "
+            "- Wall times include the engine's start-up (about 0.4 s for LIGGGHTS here): the shortest runs' "
+            "times are partly start-up. Steps are the load-independent cost (they scale as 1/fraction and "
             "1/sqrt(softening)).\n"
             "- The rolling friction and cohesion values are typical ones, not calibrated for this sand "
             "(`--rolling-friction`, `--cohesion` set them).\n")
@@ -290,20 +319,23 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cmds = commands(plan, runs)
     scene = load_scene(plan.scene, list(plan.overrides)).scene
-    load = os.getloadavg()
+    load = os.getloadavg() if args.quick else wait_for_idle(WAIT_IDLE_S)
     if load[0] > IDLE_LOAD_PER_CORE * (os.cpu_count() or 1):
         print(f"make_tradeoff_docs: warning: load average {load[0]:.2f}: the machine is not idle, wall times "
               f"will be contaminated (the doc will say so)", file=sys.stderr)
+    sampler = LoadSampler()
+    sampler.start()
     t0 = time.monotonic()
     tables = {name: run_series(name, argv, runs, out, plan.overrides[0]) for name, argv in cmds.items()}
     minutes = (time.monotonic() - t0) / 60
+    sampler.stop.set()
     done = tables["features"][tables["features"]["status"] == "completed"]
     particles = int(done["particles"].iloc[0]) if not done.empty else physics.particle_count(scene)
     doc = "\n".join([header(plan, cmds, particles, load, args.quick),
                      timestep_section(tables["rayleigh_fraction"], scene),
                      softening_section(tables["softening"], scene),
                      features_section(tables["features"], scene, plan),
-                     caveats(load, minutes)])
+                     caveats(load, sampler.samples, minutes)])
     (out / "tradeoff.md").write_text(doc)
     print(f"wrote {out / 'tradeoff.md'} ({minutes:.1f} minutes of runs)")
     return 0
