@@ -152,10 +152,10 @@ def main(argv: list[str] | None = None) -> None:
     ranks_note = (f"Two ranks: the jammed pack, where a loaded run spends most of its time, runs "
                   f"{gain[('dense', 'liggghts')]:.2f}x faster on LIGGGHTS and {gain[('dense', 'lammps')]:.2f}x on "
                   f"LAMMPS; the loose grains gain {gain[('loose', 'liggghts')]:.2f}x and "
-                  f"{gain[('loose', 'lammps')]:.2f}x: a loose step of {atoms['loose']:,} grains is so cheap "
-                  f"({1e6 * atoms['loose'] / statistics.median(speeds[('loose', 'liggghts', 1)]):.0f} µs on "
-                  f"LIGGGHTS) that exchanging the ranks' border grains every step costs about what the second "
-                  f"core saves. `--np 2` pays on loaded packs; demdeck picks the grid, the user the ranks.")
+                  f"{gain[('loose', 'lammps')]:.2f}x: a loose step of {atoms['loose']:,} grains takes only "
+                  f"{1e6 * atoms['loose'] / statistics.median(speeds[('loose', 'liggghts', 1)]):.0f} µs on "
+                  f"LIGGGHTS, so exchanging the ranks' border grains every step weighs more. demdeck picks the "
+                  f"grid (never split along the loading axis), the user the ranks (`--np`).")
     table = markdown_table(["phase", "grains", "ranks", "LIGGGHTS M particle-steps/s (min-max, vs 1 rank)",
                             "LAMMPS M particle-steps/s (min-max, vs 1 rank)", "LIGGGHTS / LAMMPS"], rows)
     body = f"""## Engine speed: LIGGGHTS 3.8 and the LAMMPS wheel on the same scene
