@@ -151,6 +151,14 @@ def test_small_series_are_read_serially(monkeypatch):
     assert not started
 
 
+def test_parse_error_pickles_whole():
+    import pickle
+
+    err = pickle.loads(pickle.dumps(ParseError("/x/mesh_1.vtk", "bad value", 12)))
+    assert (type(err), err.path, err.line, err.message, str(err)) == (
+        ParseError, "/x/mesh_1.vtk", 12, "bad value", "/x/mesh_1.vtk:12: bad value")
+
+
 def test_empty_series():
     empty = read_particles_series("post/nothing_*.vtk", RUN)
     assert empty.empty and list(empty.columns) == ["step", "x", "y", "z"]

@@ -49,5 +49,9 @@ class ParseError(DemError):
     def __init__(self, path, message, line=None):
         self.path = str(path)
         self.line = line
+        self.message = message
         where = f"{self.path}:{line}" if line is not None else self.path
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self):  # the same error out of a worker process (pickling passes only `args` by default)
+        return type(self), (self.path, self.message, self.line)

@@ -706,16 +706,9 @@ def _expected_s(paths: list[Path]) -> float:
     return READ_COST_S[0] * len(paths) + READ_COST_S[1] * size
 
 
-def _read_chunk(fn, paths: list[Path]):
-    """`fn` of each path, in a worker process.  A ParseError comes back as (path, line, text): its
-    constructor's arguments do not survive pickling."""
-    done = []
-    for p in paths:
-        try:
-            done.append(fn(p))
-        except ParseError as e:
-            return done, (e.path, e.line, str(e))
-    return done, None
+def _read_chunk(fn, paths: list[Path]) -> list:
+    """`fn` of each path, in a worker process (a ParseError comes back whole: it pickles)."""
+    return [fn(p) for p in paths]
 
 
 def _map_files(fn, paths: list[Path], workers: int | None, *, threads: bool = False):
@@ -740,13 +733,12 @@ def _map_files(fn, paths: list[Path], workers: int | None, *, threads: bool = Fa
     chunks = [paths[k:k + size] for k in range(0, len(paths), size)]
     out = []
     with ProcessPoolExecutor(min(workers, len(chunks)), mp_context=mp.get_context("fork")) as pool:
-        for done, error in pool.map(partial(_read_chunk, fn), chunks):
-            out += done
-            if error is not None:
-                pool.shutdown(cancel_futures=True)
-                err = ParseError(error[0], "", error[1])
-                err.args = (error[2],)
-                raise err
+        try:
+            for done in pool.map(partial(_read_chunk, fn), chunks):  # in order: the first bad file raises
+                out += done
+        except ParseError:
+            pool.shutdown(cancel_futures=True)
+            raise
     return out
 
 
