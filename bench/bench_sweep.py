@@ -11,8 +11,7 @@ cached re-run.
 3. Cached re-run: `demdeck sweep` again on the finished directory (9 done cases: runs nothing), five
    times; the median wall time of the whole command.
 
-Steps 1 and 2 alternate `--repeats` times (default 1: the proppant sweep takes ~15 minutes for one
-pair); medians over the pairs are quoted. The load average before each phase is recorded: other work on
+Steps 1 and 2 alternate `--repeats` times (default 2: the proppant sweep takes ~10 minutes a pair); medians over the pairs are quoted. The load average before each phase is recorded: other work on
 the machine shows up as lost efficiency. Cost records go to a scratch DEMDECK_HOME, so the case order
 (costliest first) follows the built-in cost model, not whatever this machine measured before.
 
@@ -61,7 +60,7 @@ def outcomes(out: Path) -> dict[str, dict]:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", type=Path, default=STUDY)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args(argv if argv is not None else [])
     study = args.study.resolve()
     rows, pairs, loads = {}, [], []
@@ -129,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
               f"sets, and {'the aim of 95 % lies above it here' if ceiling < AIM_EFFICIENCY else 'it leaves room for the aim'}. "
               f"The gap between the efficiency and the ceiling, {100 * (ceiling - eff):.1f} points, is the "
               f"pool's own overhead and the order of the cases.")
-    command = ("python -m bench sweep" if study == STUDY and args.repeats == 1
+    command = ("python -m bench sweep" if study == STUDY and args.repeats == 2
                else f"python -m bench.bench_sweep --study {rel} --repeats {args.repeats}")
     write_section("sweep", body, command)
     print(body)
