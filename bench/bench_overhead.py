@@ -37,16 +37,25 @@ def measure(path: Path, engine_runs: int, scratch: Path) -> dict:
         engine.append(res.wall_s)
     t_table = median([timed(lambda: write_tables(out, stress_table(out))) for _ in range(REPEATS)])
     toolkit = t_validate + t_render + t_table
+    dumps = sum(1 for p in (out / "post").iterdir() if p.suffix in (".vtk", ".stl"))
     return dict(validate=t_validate, render=t_render, table=t_table, engine=median(engine),
-                fraction=toolkit / median(engine))
+                fraction=toolkit / median(engine), dumps=dumps)
 
 
 def main() -> None:
-    rows = []
+    rows, missed = [], []
     with tempfile.TemporaryDirectory() as tmp:
         scratch = Path(tmp)
         for name, (path, runs) in SCENES.items():
             m = measure(path, runs, scratch)
+            if m["fraction"] >= 0.01:
+                missed.append(f"{name} misses it: its {m['engine']:.1f} s run writes {m['dumps']} platen dumps "
+                              f"(VTK and STL), one per {1e3 * m['engine'] / max(m['dumps'], 1):.0f} ms of engine "
+                              f"time, and reading each costs about {1e3 * m['table'] / max(m['dumps'], 1):.1f} ms "
+                              f"(the structure checks, the reader, the table). It is the CI scene: dense dumps "
+                              f"are its purpose. What would close it: fewer dumps per engine second (the "
+                              f"proppant scene's ratio meets the aim), or reading each dump once (VTK and "
+                              f"trimesh read what the checks already parsed).")
             rows.append([name, f"{m['validate'] * 1e3:.1f}", f"{m['render'] * 1e3:.1f}", f"{m['table'] * 1e3:.1f}",
                          f"{m['engine']:.2f}", f"{100 * m['fraction']:.2f} %", "under 1 %",
                          "met" if m["fraction"] < 0.01 else "missed"])
@@ -58,6 +67,7 @@ def main() -> None:
                           for _ in range(3 * REPEATS)])
     body = "## Toolkit overhead\n\n" + markdown_table(
         ["scene", "validate ms", "render+write ms", "parse+table ms", "engine s", "overhead", "aim", ""], rows)
+    body += "".join(f"\n\n{t}" for t in missed)
     body += (f"\n\n`demdeck render studies/proppant_compression.toml` in a fresh process (median of "
              f"{3 * REPEATS}): {cli:.2f} s (aim under 0.3 s: {'met' if cli < 0.3 else 'missed'}); of it, "
              f"{imports:.2f} s is starting Python and importing what render needs (pydantic and the scene models "
