@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
+import statistics
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -80,55 +82,72 @@ def _records() -> dict[str, list[dict]]:
     return {engine: [r for r in recs if _good(r)] for engine, recs in data.items() if isinstance(recs, list)}
 
 
-def _nnls(a, y):
+def _lstsq(cols: list[list[float]], y: list[float]) -> list[float] | None:
+    """Least squares of `y` on a few columns, by modified Gram-Schmidt on unit-scaled columns (plain
+    Python: `demdeck render` fits the model and should not import numpy); None if they are dependent."""
+    scale = [math.sqrt(sum(v * v for v in c)) for c in cols]
+    if min(scale) == 0.0:
+        return None
+    q = [[v / sc for v in c] for c, sc in zip(cols, scale)]
+    k = len(q)
+    r = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        for i in range(j):
+            r[i][j] = sum(a * b for a, b in zip(q[i], q[j]))
+            q[j] = [b - r[i][j] * a for a, b in zip(q[i], q[j])]
+        r[j][j] = math.sqrt(sum(v * v for v in q[j]))
+        if r[j][j] < 1e-12:
+            return None
+        q[j] = [v / r[j][j] for v in q[j]]
+    qty = [sum(a * b for a, b in zip(qj, y)) for qj in q]
+    x = [0.0] * k
+    for i in reversed(range(k)):
+        x[i] = (qty[i] - sum(r[i][m] * x[m] for m in range(i + 1, k))) / r[i][i]
+    return [xi / sc for xi, sc in zip(x, scale)]
+
+
+def _nnls(cols: list[list[float]], y: list[float]) -> list[float]:
     """Non-negative least squares of a few unknowns: the best of the unconstrained solutions on every
     subset of the columns that comes out non-negative (exact for a handful of columns)."""
-    import numpy as np
-
-    best, best_res = np.zeros(a.shape[1]), float(np.sum(y ** 2))
-    for keep in itertools.product((False, True), repeat=a.shape[1]):
-        cols = np.flatnonzero(keep)
-        if not len(cols):
+    best, best_res = [0.0] * len(cols), sum(v * v for v in y)
+    for keep in itertools.product((False, True), repeat=len(cols)):
+        idx = [i for i, k in enumerate(keep) if k]
+        sol = _lstsq([cols[i] for i in idx], y) if idx else None
+        if sol is None or min(sol) < 0:
             continue
-        sol, *_ = np.linalg.lstsq(a[:, cols], y, rcond=None)
-        if np.all(sol >= 0):
-            res = float(np.sum((a[:, cols] @ sol - y) ** 2))
-            if res < best_res - 1e-15 * best_res:
-                best, best_res = np.zeros(a.shape[1]), res
-                best[cols] = sol
+        res = sum((sum(x * cols[i][row] for x, i in zip(sol, idx)) - v) ** 2 for row, v in enumerate(y))
+        if res < best_res - 1e-15 * best_res:
+            best, best_res = [0.0] * len(cols), res
+            for x, i in zip(sol, idx):
+                best[i] = x
     return best
 
 
 def fit(records: list[dict]) -> CostModel:
     if not records:
         return DEFAULT
-    import numpy as np  # here, not at the top: `demdeck render` imports this module and needs no numpy
-
     sizes = {r["particles"] for r in records}
-    rows, ys = [], []
+    cols: list[list[float]] = [[], [], []]       # per step, per loose and per loaded particle-step
     for r in records:
         for k, phase in enumerate(PHASES):
             steps, secs = r[f"{phase}_steps"], r[f"{phase}_s"]
-            if steps > 0 and secs > 0:
-                row = np.zeros(3)
-                row[0] = steps if len(sizes) > 1 else 0.0   # per_step needs two particle counts
-                row[1 + k] = steps * r["particles"]
-                rows.append(row / secs)                     # relative errors
-                ys.append(1.0)
-    if not rows:
+            if steps > 0 and secs > 0:           # relative errors: each row divided by its seconds
+                cols[0].append(steps / secs if len(sizes) > 1 else 0.0)   # per_step needs two particle counts
+                cols[1].append(steps * r["particles"] / secs if k == 0 else 0.0)
+                cols[2].append(steps * r["particles"] / secs if k == 1 else 0.0)
+    if not cols[0]:
         return DEFAULT
-    a, b_loose, b_loaded = _nnls(np.array(rows), np.array(ys))
+    a, b_loose, b_loaded = _nnls(cols, [1.0] * len(cols[0]))
     if b_loose <= 0 and b_loaded <= 0:
         return DEFAULT
     b_loose, b_loaded = b_loose or b_loaded, b_loaded or b_loose
-    start = np.array([max(0.0, r["core_s"] - r["loose_s"] - r["loaded_s"]) for r in records])
-    n = np.array([r["particles"] for r in records], float)
+    start = [max(0.0, r["core_s"] - r["loose_s"] - r["loaded_s"]) for r in records]
     if len(sizes) > 1:
-        w = 1.0 / np.maximum(start, 0.05)                    # relative, but a startup of ~0 s weighs as 50 ms
-        c0, c1 = _nnls(np.column_stack([w, n * w]), start * w)
+        w = [1.0 / max(s, 0.05) for s in start]  # relative, but a start-up of ~0 s weighs as 50 ms
+        c0, c1 = _nnls([w, [r["particles"] * wi for r, wi in zip(records, w)]], [s * wi for s, wi in zip(start, w)])
     else:
-        c0, c1 = float(np.median(start)), 0.0
-    return CostModel(float(a), float(b_loose), float(b_loaded), float(c0), float(c1), len(records))
+        c0, c1 = statistics.median(start), 0.0
+    return CostModel(a, b_loose, b_loaded, c0, c1, len(records))
 
 
 def load_model(engine: str) -> CostModel:
