@@ -253,7 +253,6 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
     """Read, expand and validate a study file: every case's scene is validated and checked by its backend
     here (`compile_cases` renders the decks of the cases a sweep is about to run)."""
     from .backends import ENGINES
-    from .calibration import load_model
     from .scene import LoadedScene, _expand_positions_file, parse_override, scene_from_dict
 
     path = Path(path)
@@ -354,7 +353,6 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
 
     cases: list[Case] = []
     seen: dict[str, int] = {}
-    models: dict = {}
     for i, s in enumerate(settings):
         where = f"case {i + 1} ({', '.join(f'{k}={_short(v)}' for k, v in s.items()) or 'base'})"
         scene_data = copy.deepcopy(base)
@@ -376,8 +374,6 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
             scene_id, est = _check(LoadedScene(scene=scene, base_dir=base_dir), eng)
         except DemError as exc:
             raise StudyError(f"{where}: {exc}") from None
-        if eng not in models:
-            models[eng] = load_model(eng)
         cid = f"{scene_id}-{eng}"
         if cid in seen:
             continue  # two settings that give the same scene: one case
@@ -386,7 +382,7 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
         cases.append(Case(case_id=cid, scene_id=scene_id, engine=eng, params=params,
                           scene=scene.model_dump(mode="json"), base_dir=str(base_dir), timeout_s=case_timeout,
                           particles=est.particles, steps=est.steps, particle_steps=est.particle_steps,
-                          predicted_wall_s=models[eng].predict(est.particles, est.loose_steps, est.loaded_steps)))
+                          predicted_wall_s=est.predicted_wall_s))
     return Study(name=name, description=description, path=path.resolve(), text=text, axes=axes,
                  cases=tuple(cases), timeout_s=timeout, slurm=dict(slurm))
 

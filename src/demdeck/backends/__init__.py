@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from importlib import import_module
 
 from .. import budget
+from ..calibration import load_model
 from ..deck import Deck
 from ..errors import SceneError
 from ..meshes import WallMesh, wall_meshes
@@ -49,7 +50,7 @@ def check(loaded: LoadedScene, engine: str) -> tuple[Scene, str, tuple[WallMesh,
     problems = backend.check(scene)
     if problems:
         raise SceneError(problems[0])
-    est = estimate(scene)
+    est = estimate(scene, load_model(engine))  # this machine's measured costs (calibration.py)
     if est.predicted_wall_s > LONG_RUN_S and not scene.allow_long_run:
         raise SceneError(f"scene '{scene.name}' is estimated to run {est.predicted_wall_s / 86400:.3g} days "
                          f"on 1 core ({est.particles} particles x {est.steps} steps = {est.particle_steps:.3g} "
