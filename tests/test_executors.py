@@ -8,7 +8,6 @@ import io
 import json
 import os
 import signal
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -16,8 +15,8 @@ import pytest
 from demdeck.executors import Progress, current_step, default_jobs
 from demdeck.study import case_states, load_study
 
-from conftest import DEMDECK, requires_liggghts, run_cli
-from test_study import SHORT, TINY, engines_in, wait_for, write_study
+from conftest import requires_liggghts, run_cli
+from test_study import SHORT, TINY, engines_in, sweep_proc, wait_for, write_study
 
 
 def test_default_jobs_follow_cores_and_ranks():
@@ -64,11 +63,6 @@ def test_progress_line_on_a_terminal(tmp_path):
 
 
 # ---------------------------------------------------------------- real runs
-def _start(study: Path, out: Path, *extra) -> subprocess.Popen:
-    return subprocess.Popen([*DEMDECK, "sweep", str(study), "--out", str(out), "--no-progress", *map(str, extra)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-
-
 def _running_with_engine(out: Path):
     recs = []
     if (out / ".running").is_dir():
@@ -82,13 +76,20 @@ def _running_with_engine(out: Path):
     return recs
 
 
+def _sweep_with_an_engine_running(tmp_path: Path):
+    """A 3-case sweep on 2 workers, started and waited for until a worker runs an engine: (study, out,
+    the sweep process, that worker's record)."""
+    study = write_study(tmp_path, TINY + '[sweep]\n"insertion.seed" = [11, 13, 17]\n')
+    out = tmp_path / "sweep"
+    proc = sweep_proc(study, out, "--jobs", "2")
+    rec = wait_for(lambda: _running_with_engine(out), 60, "a worker running an engine")[0]
+    return study, out, proc, rec
+
+
 @requires_liggghts
 @pytest.mark.engine
 def test_sweep_survives_sigkill_of_a_worker(tmp_path):
-    study = write_study(tmp_path, TINY + '[sweep]\n"insertion.seed" = [11, 13, 17]\n')
-    out = tmp_path / "sweep"
-    proc = _start(study, out, "--jobs", "2")
-    rec = wait_for(lambda: _running_with_engine(out), 60, "a worker running an engine")[0]
+    _, out, proc, rec = _sweep_with_an_engine_running(tmp_path)
     os.kill(rec["pid"], signal.SIGKILL)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr
@@ -102,10 +103,7 @@ def test_sweep_survives_sigkill_of_a_worker(tmp_path):
 @requires_liggghts
 @pytest.mark.engine
 def test_ctrl_c_stops_workers_and_engines_and_keeps_what_is_done(tmp_path):
-    study = write_study(tmp_path, TINY + '[sweep]\n"insertion.seed" = [11, 13, 17]\n')
-    out = tmp_path / "sweep"
-    proc = _start(study, out, "--jobs", "2")
-    wait_for(lambda: _running_with_engine(out), 60, "a worker running an engine")
+    study, out, proc, _ = _sweep_with_an_engine_running(tmp_path)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr

@@ -151,7 +151,7 @@ def test_dry_run_lists_cases(tmp_path):
 
 
 # ---------------------------------------------------------------- real sweeps
-def _sweep_proc(study: Path, out: Path, *extra) -> subprocess.Popen:
+def sweep_proc(study: Path, out: Path, *extra) -> subprocess.Popen:
     return subprocess.Popen([*DEMDECK, "sweep", str(study), "--out", str(out), "--no-progress", *map(str, extra)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
 
@@ -191,7 +191,7 @@ def wait_for(cond, timeout: float, what: str):
 def test_resume_after_sigkill_of_the_driver(tmp_path):
     study = write_study(tmp_path, TINY + '[sweep]\n"insertion.seed" = [11, 13, 17, 19]\n')
     out = tmp_path / "sweep"
-    proc = _sweep_proc(study, out, "--jobs", "2")
+    proc = sweep_proc(study, out, "--jobs", "2")
 
     def two_done_and_two_running():
         done = [k for k, v in _outcomes(out).items() if v["state"] == "done"]
