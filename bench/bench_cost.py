@@ -1,6 +1,6 @@
 """Cost model check (issue 7, item 5): `demdeck estimate` against measured wall time, 10^3 to 10^5 grains.
 
-The model is calibrated from measured runs only (calibration.py): first the smoke and the proppant
+The model is calibrated from measured runs only (cost.py): first the smoke and the proppant
 scene are run and recorded into a scratch store; then proppant-like packs 10^3, 10^4 and 10^5 grains
 across (the proppant scene widened, same height, a shortened loading stage: the 10^3 and 10^4 packs
 jam and are held loaded, the 10^5 one ends in the approach) are predicted *before* they run, and each
@@ -16,11 +16,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-from demdeck import calibration
-from demdeck.backends import prepare
-from demdeck.physics import estimate
-from demdeck.runner import runner_for, write_run_dir
-from demdeck.scene import load_scene
+from demdeck import cost
+from demdeck.engines.prepare import prepare
+from demdeck.cost import estimate
+from demdeck.run.rundir import write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import load_scene
 
 from .common import ROOT, markdown_table, write_section
 
@@ -58,22 +59,22 @@ def main() -> None:
         rows = []
         for grains, steps in SIZES:
             loaded = load_scene(PROPPANT, widened(grains, steps))
-            model = calibration.load_model("liggghts")
+            model = cost.load_model("liggghts")
             est = estimate(loaded.scene, model)
             prepared, res = run(loaded, scratch, f"n{grains}")  # the runner records it after
             err = est.predicted_wall_s / res.wall_s - 1
-            rec = json.loads(calibration.store_path().read_text())["liggghts"][-1]
+            rec = json.loads(cost.store_path().read_text())["liggghts"][-1]
             rows.append([f"{res.particles:,}", f"{res.total_steps:,}",
                          f"{est.loose_steps:,} / {est.loaded_steps:,}",
                          f"{rec['loose_steps']:,.0f} / {rec['loaded_steps']:,.0f}", f"{est.predicted_wall_s:.1f}",
                          f"{res.wall_s:.1f}", f"{100 * err:+.0f} %", "within 30 %",
                          "met" if abs(err) <= 0.30 else "missed", model.records])
-        final = calibration.load_model("liggghts")
+        final = cost.load_model("liggghts")
     body = ("## Cost model\n\n`demdeck estimate` before each run (model fitted to the runs measured "
             "before it) against the measured wall time, one core:\n\n"
             + markdown_table(["grains", "steps", "loose / loaded steps predicted", "... measured",
                               "predicted s", "measured s", "error", "aim", "", "runs fitted"], rows))
-    body += ("\n\nThe model (calibration.py) has two phases: *loose* steps, before the servo platen has compacted "
+    body += ("\n\nThe model (cost.py) has two phases: *loose* steps, before the servo platen has compacted "
              "the inserted grains to jamming (predicted from the gap, the insertion packing and the platen's "
              "top speed: physics.approach_steps), and *loaded* steps of the jammed pack; each run records both "
              "from its thermo `cpu` column and the platen's averaged stress. Coefficients fitted to all "

@@ -26,10 +26,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-from demdeck.backends import prepare
-from demdeck.positions import random_positions, write_positions
-from demdeck.runner import runner_for, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.scene.insertion import random_positions
+from demdeck.analysis.positions import write_positions
+from demdeck.run.rundir import write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import load_scene
 
 from .common import ROOT, markdown_table, write_section
 

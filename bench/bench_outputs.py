@@ -14,9 +14,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from demdeck.backends import prepare
-from demdeck.runner import runner_for, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.run.rundir import write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import load_scene
 from demdeck.tables import stress_table
 
 from .common import ROOT, markdown_table, median, write_section

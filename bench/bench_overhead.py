@@ -12,9 +12,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from demdeck.backends import prepare
-from demdeck.runner import runner_for, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.run.rundir import write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import load_scene
 from demdeck.tables import stress_table, write_tables
 
 from .common import ROOT, demdeck, markdown_table, median, timed, write_section
@@ -63,7 +64,7 @@ def main() -> None:
                                             "--out", str(scratch / "cli"), "--overwrite"))
                       for _ in range(3 * REPEATS)])
         imports = median([timed(lambda: subprocess.run([sys.executable, "-c", "import demdeck.cli, demdeck.runner, "
-                                                        "demdeck.backends.liggghts"], check=True))
+                                                        "demdeck.engines.liggghts.backend"], check=True))
                           for _ in range(3 * REPEATS)])
     body = "## Toolkit overhead\n\n" + markdown_table(
         ["scene", "validate ms", "render+write ms", "parse+table ms", "engine s", "overhead", "aim", ""], rows)

@@ -26,11 +26,12 @@ from unittest import mock
 import numpy as np
 import pyvista as pv
 
-from demdeck.backends import prepare
+from demdeck.engines.prepare import prepare
 from demdeck.parsers import mesh_stress_series, read_particles_series, series
 from demdeck.parsers import vtk as vtk_mod
-from demdeck.runner import liggghts_binary, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.liggghts.runner import liggghts_binary
+from demdeck.run.rundir import write_run_dir
+from demdeck.scene.load import load_scene
 
 from .common import ROOT, markdown_table, median, timed, write_section
 

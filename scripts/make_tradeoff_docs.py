@@ -31,10 +31,11 @@ sys.path[:0] = [str(ROOT / "src"), str(ROOT)]
 import pandas as pd  # noqa: E402
 
 from bench.common import machine  # noqa: E402
-from demdeck import physics, tradeoff  # noqa: E402
-from demdeck.budget import _size as size_text  # noqa: E402
-from demdeck.runner import liggghts_version  # noqa: E402
-from demdeck.scene import load_scene  # noqa: E402
+from demdeck import physics
+from demdeck.analysis import tradeoff  # noqa: E402
+from demdeck.cost import _size as size_text  # noqa: E402
+from demdeck.engines.liggghts.runner import liggghts_version  # noqa: E402
+from demdeck.scene.load import load_scene  # noqa: E402
 
 DOCS = ROOT / "docs"
 TOL = 0.01

@@ -13,9 +13,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from demdeck.backends import prepare  # noqa: E402
+from demdeck.engines.prepare import prepare  # noqa: E402
 from demdeck.errors import UnsupportedFeature  # noqa: E402
-from demdeck.scene import load_scene  # noqa: E402
+from demdeck.scene.load import load_scene  # noqa: E402
 
 GOLDEN = ROOT / "tests" / "golden"
 

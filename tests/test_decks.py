@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from demdeck.backends import prepare
-from demdeck.deck import Word, Words, environment, render
+from demdeck.engines.prepare import prepare
+from demdeck.engines.deck import Word, Words, environment, render
 from demdeck.errors import RenderError, SceneError
-from demdeck.scene import load_scene
+from demdeck.scene.load import load_scene
 
 from conftest import ROOT, STUDIES
 

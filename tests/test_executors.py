@@ -12,8 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from demdeck.executors import Progress, current_step, default_jobs
-from demdeck.study import case_states, load_study
+from demdeck.sweep.progress import Progress, current_step
+from demdeck.sweep.pool import default_jobs
+from demdeck.sweep.state import case_states
+from demdeck.sweep.studyfile import load_study
 
 from conftest import requires_liggghts, run_cli
 from test_study import SHORT, TINY, engines_in, sweep_proc, wait_for, write_study
@@ -130,7 +132,7 @@ def test_a_case_as_an_mpi_job_of_two_ranks(tmp_path):
 
 @requires_liggghts
 @pytest.mark.engine
-@pytest.mark.skipif(importlib.util.find_spec("demdeck.lammps_runner") is None, reason="no LAMMPS backend runner")
+@pytest.mark.skipif(importlib.util.find_spec("demdeck.engines.lammps.runner") is None, reason="no LAMMPS backend runner")
 def test_lammps_and_liggghts_cases_in_one_sweep(tmp_path):
     pytest.importorskip("lammps")
     study = write_study(tmp_path, SHORT + '[sweep]\nengine = ["liggghts", "lammps"]\n')

@@ -13,14 +13,15 @@ import numpy as np
 import pytest
 
 from demdeck import physics
-from demdeck.backends import prepare
+from demdeck.engines.prepare import prepare
 from demdeck.errors import SceneError
 from demdeck.parsers.avetime import read_avetime
 from demdeck.parsers.dump import all_finite, read_dump
 from demdeck.parsers.log import first_nan, lost_atoms, read_log
-from demdeck.runner import runner_for, write_run_dir
-from demdeck.scene import LoadedScene, scene_from_dict
-from demdeck.verify import _scene, _sphere
+from demdeck.run.rundir import write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import LoadedScene, scene_from_dict
+from demdeck.analysis.verify import _scene, _sphere
 
 from conftest import STUDIES, requires_liggghts, run_cli
 

@@ -25,12 +25,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from demdeck import budget
-from demdeck.backends import prepare
+from demdeck import cost
+from demdeck.engines.prepare import prepare
 from demdeck.errors import ParseError, SceneError
 from demdeck.fsutil import write_json_atomic
-from demdeck.runner import LiggghtsRunner, diagnose, record_tables, salvage, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.liggghts.runner import LiggghtsRunner
+from demdeck.run.process import diagnose
+from demdeck.run.rundir import record_tables, write_run_dir
+from demdeck.run.salvage import salvage
+from demdeck.scene.load import load_scene
 from demdeck.tables import read_stress_table, stress_table, write_tables
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -466,7 +469,7 @@ def test_budget_matches_what_the_engine_wrote(reference):
     """The estimate, per output, against the real run's files (calibration check, within 35 %)."""
     out, _ = reference
     prepared = prepare(load_scene(SMOKE), "liggghts")
-    est = {w: b for w, _, b in budget.output_bytes(prepared.scene, prepared.meshes).items}
+    est = {w: b for w, _, b in cost.output_bytes(prepared.scene, prepared.meshes).items}
     post = out / "post"
     real = {"mesh VTK": sum(p.stat().st_size for p in post.glob("mesh_*.vtk")),
             "wall STL": sum(p.stat().st_size for p in post.glob("wall_*.stl")),
@@ -483,7 +486,7 @@ def test_lammps_dump_budget_is_an_upper_bound_of_what_the_engine_wrote(tmp_path)
     more than estimated and not less than half of it."""
     sets = ["outputs.particles_vtk_every_steps=10000", "outputs.particles_text_every_steps=20000"]
     prepared = prepare(load_scene(SMOKE, sets), "lammps")
-    est = {w: b for w, _, b in budget.output_bytes(prepared.scene, prepared.meshes, "lammps").items}
+    est = {w: b for w, _, b in cost.output_bytes(prepared.scene, prepared.meshes, "lammps").items}
     out = tmp_path / "run"
     proc = subprocess.run([*DEMDECK, "run", str(SMOKE), "--engine", "lammps", "--out", str(out), "--quiet",
                            *(a for kv in sets for a in ("--set", kv))], capture_output=True, text=True, timeout=300)

@@ -29,9 +29,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from demdeck.backends import prepare
+from demdeck.engines.prepare import prepare
 from demdeck.errors import DemError, SceneError
-from demdeck.scene import LoadedScene, load_scene, scene_from_dict
+from demdeck.scene.load import LoadedScene, load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "studies"

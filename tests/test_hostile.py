@@ -35,10 +35,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from demdeck.backends import prepare
-from demdeck.deck import TEMPLATES, Word, Words, environment, render
+from demdeck.engines.prepare import prepare
+from demdeck.engines.deck import TEMPLATES, Word, Words, environment, render
 from demdeck.errors import DemError, RenderError, SceneError, UnsupportedFeature
-from demdeck.scene import LoadedScene, load_scene, scene_from_dict
+from demdeck.scene.load import LoadedScene, load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "studies"
@@ -48,7 +48,7 @@ EXAMPLES = int(os.environ.get("DEMDECK_HOSTILE_EXAMPLES", "120"))
 def _engines() -> list[str]:
     out = ["liggghts"]
     try:
-        importlib.import_module("demdeck.backends.lammps")
+        importlib.import_module("demdeck.engines.lammps.backend")
         out.append("lammps")
     except Exception:  # noqa: BLE001 - the LAMMPS backend is optional (being written)
         pass
@@ -334,7 +334,7 @@ def _render_string(env, source: str, **ctx) -> str:
     """`deck.render` on a template given as text (a stand-in for a template a bug would produce)."""
     import jinja2
 
-    from demdeck import deck
+    from demdeck.engines import deck
 
     loader = jinja2.DictLoader({"t.j2": source})
     e = env.overlay(loader=loader)

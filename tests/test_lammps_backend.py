@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from demdeck import physics
-from demdeck.backends import lammps as backend
-from demdeck.backends import prepare
+from demdeck.engines.lammps import backend
+from demdeck.engines.prepare import prepare
 from demdeck.errors import SceneError, UnsupportedFeature
-from demdeck.lammps_child import clean_error, deck_commands
-from demdeck.positions import random_positions, size_counts
-from demdeck.scene import load_scene
+from demdeck.engines.lammps.child import clean_error, deck_commands
+from demdeck.scene.insertion import random_positions, size_counts
+from demdeck.scene.load import load_scene
 
 from conftest import ROOT, STUDIES
 

@@ -7,10 +7,11 @@ import importlib
 
 import pytest
 
-from demdeck.backends import ENGINES, prepare
+from demdeck.engines import ENGINES
+from demdeck.engines.prepare import prepare
 from demdeck.errors import UnsupportedFeature
-from demdeck.meshes import wall_meshes
-from demdeck.scene import load_scene
+from demdeck.scene.meshes import wall_meshes
+from demdeck.scene.load import load_scene
 
 from conftest import STUDIES
 
@@ -34,7 +35,7 @@ def _cases():
 
 @pytest.mark.parametrize("path, overrides, engine", list(_cases()))
 def test_renders_or_refuses_by_declared_capabilities(path, overrides, engine):
-    backend = importlib.import_module(f"demdeck.backends.{engine}")
+    backend = importlib.import_module(f"demdeck.engines.{engine}.backend")
     loaded = load_scene(path, overrides)
     required = backend.required_capabilities(loaded.scene, wall_meshes(loaded))
     missing = required - backend.CAPABILITIES
@@ -55,7 +56,7 @@ def test_renders_or_refuses_by_declared_capabilities(path, overrides, engine):
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_every_backend_declares_its_contract(engine):
-    backend = importlib.import_module(f"demdeck.backends.{engine}")
+    backend = importlib.import_module(f"demdeck.engines.{engine}.backend")
     for name in ("CAPABILITIES", "check", "compile", "ensure_supported", "required_capabilities"):
         assert hasattr(backend, name), f"{engine} backend lacks {name}"
     assert {"hertz", "planes", "mesh_walls", "servo"} <= backend.CAPABILITIES
@@ -78,7 +79,7 @@ def test_a_non_planar_user_mesh_follows_the_contract(engine, tmp_path):
         'name = "upper"\naxis = "z"\nposition_m = 0.004', 'name = "upper"\naxis = "z"\nfile = "funnel.stl"')
     (tmp_path / "funnel.toml").write_text(text)
     test_renders_or_refuses_by_declared_capabilities(tmp_path / "funnel.toml", [], engine)
-    backend = importlib.import_module(f"demdeck.backends.{engine}")
+    backend = importlib.import_module(f"demdeck.engines.{engine}.backend")
     loaded = load_scene(tmp_path / "funnel.toml")
     assert ("nonplanar_mesh" in backend.required_capabilities(loaded.scene, wall_meshes(loaded))) == \
         (engine == "lammps")

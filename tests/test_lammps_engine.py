@@ -17,11 +17,13 @@ import pandas as pd
 import pytest
 
 from demdeck import physics
-from demdeck.backends import prepare
-from demdeck.lammps_runner import LammpsRunner
-from demdeck.positions import read_lammps_dump, run_particles, write_positions
-from demdeck.runner import loading_axis, processor_grid, runner_for, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.engines.lammps.runner import LammpsRunner
+from demdeck.parsers.dump import read_lammps_dump
+from demdeck.analysis.positions import run_particles, write_positions
+from demdeck.run.rundir import loading_axis, processor_grid, write_run_dir
+from demdeck.engines import runner_for
+from demdeck.scene.load import load_scene
 from demdeck.tables import stress_table
 
 from conftest import STUDIES, requires_liggghts, run_cli
@@ -290,7 +292,7 @@ def test_positions_from_a_lammps_run_start_the_next_scene(tmp_path):
 
 
 def test_doctor_reports_the_lammps_module():
-    from demdeck.lammps_module import lammps_info
+    from demdeck.engines.lammps.loader import lammps_info
 
     info = lammps_info()
     assert info["granular"] and info["has_mpi"] and "MPICH" in info["mpi"]

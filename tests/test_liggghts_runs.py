@@ -9,9 +9,11 @@ import pandas as pd
 import pytest
 
 from demdeck import physics
-from demdeck.backends import prepare
-from demdeck.runner import LiggghtsRunner, diagnose, processor_grid, write_run_dir
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.engines.liggghts.runner import LiggghtsRunner
+from demdeck.run.process import diagnose
+from demdeck.run.rundir import processor_grid, write_run_dir
+from demdeck.scene.load import load_scene
 from demdeck.tables import plateaus, stress_table
 
 from conftest import STUDIES, requires_liggghts, run_cli

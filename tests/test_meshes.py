@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from demdeck.backends import prepare
+from demdeck.engines.prepare import prepare
 from demdeck.errors import SceneError
-from demdeck.meshes import wall_meshes
-from demdeck.scene import load_scene
+from demdeck.scene.meshes import wall_meshes
+from demdeck.scene.load import load_scene
 
 from conftest import ROOT, STUDIES
 
@@ -39,7 +39,7 @@ def test_generated_plates_fit_between_the_side_walls():
 def test_generated_plates_are_what_trimesh_writes(study, overrides):
     """meshes.Triangles repeats trimesh's arithmetic (normals, areas) and export_stl_ascii byte for byte, so
     that render need not import trimesh; every facet's normal points into the pack."""
-    from demdeck.meshes import plate
+    from demdeck.scene.meshes import plate
 
     loaded = load_scene(STUDIES / study, overrides)
     for spec, wall in zip(loaded.scene.walls.meshes, wall_meshes(loaded)):

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from demdeck.backends import prepare
+from demdeck.engines.prepare import prepare
 from demdeck.errors import UnsupportedFeature
-from demdeck.scene import Scene, load_scene
+from demdeck.scene.model import Scene
+from demdeck.scene.load import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from demdeck import physics
-from demdeck.materials import PROPPANTS
-from demdeck.scene import load_scene
+from demdeck import cost, physics
+from demdeck.scene.materials import PROPPANTS
+from demdeck.scene.load import load_scene
 
 from conftest import STUDIES
 
@@ -64,7 +64,7 @@ def test_material_database_is_the_seed_table():
 
 def test_estimate_of_the_proppant_study():
     scene = load_scene(STUDIES / "proppant_compression.toml").scene
-    est = physics.estimate(scene)
+    est = cost.estimate(scene)
     assert est.dt_s == pytest.approx(0.2 * est.rayleigh_time_s)
     assert est.steps == sum(n for _, n in est.stage_steps)
     assert 1000 < est.particles < 2000

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from demdeck.backends import prepare
-from demdeck.scene import load_scene
+from demdeck.engines.prepare import prepare
+from demdeck.scene.load import load_scene
 
 from conftest import STUDIES, requires_liggghts, run_cli
 

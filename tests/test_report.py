@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from demdeck.report import CASE_COLUMNS
+from demdeck.sweep.collect import CASE_COLUMNS
 from demdeck.tables import COLUMNS, plateaus
 
 from conftest import STUDIES, requires_liggghts, run_cli

@@ -7,7 +7,9 @@ import math
 import pytest
 
 from demdeck.errors import SceneError
-from demdeck.scene import PSI_PA, load_scene, parse_override
+from demdeck.scene.model import PSI_PA
+from demdeck.scene.load import load_scene
+from demdeck.scene.overrides import parse_override
 
 from conftest import STUDIES, run_cli
 

@@ -11,7 +11,7 @@ import subprocess
 
 import pytest
 
-from demdeck.study import case_states
+from demdeck.sweep.state import case_states
 
 from conftest import ROOT, requires_liggghts, run_cli
 from test_study import SHORT, TINY, wait_for, write_study

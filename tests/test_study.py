@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from demdeck.study import (CASE_JSON, StudyError, apply_setting, case_states, is_study_file, load_study,
-                           read_study_dir)
+from demdeck.sweep.state import CASE_JSON, case_states, read_study_dir
+from demdeck.errors import StudyError
+from demdeck.sweep.studyfile import apply_setting, is_study_file, load_study
 
 from conftest import DEMDECK, STUDIES, requires_liggghts, run_cli
 
@@ -293,7 +294,7 @@ def test_status_of_a_non_study(tmp_path):
 
 def test_states_from_files(tmp_path):
     """States come from the files alone: case.json, and .running records naming live or dead pids."""
-    from demdeck.study import RUNNING_DIR, proc_start_time
+    from demdeck.sweep.state import RUNNING_DIR, proc_start_time
 
     ids = ["a-liggghts", "b-liggghts", "c-liggghts", "d-liggghts", "e-liggghts"]
     (tmp_path / "study.json").write_text(json.dumps({"name": "t", "cases": [{"case_id": i} for i in ids]}))

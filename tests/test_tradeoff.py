@@ -12,10 +12,10 @@ import pandas as pd
 import pytest
 
 from conftest import ROOT, STUDIES, requires_liggghts
-from demdeck import tradeoff
-from demdeck.backends import prepare
+from demdeck.analysis import tradeoff
+from demdeck.engines.prepare import prepare
 from demdeck.cli import main
-from demdeck.scene import load_scene
+from demdeck.scene.load import load_scene
 
 #: the smoke scene cut to a few hundred steps, without platen dumps (the features' baseline has none)
 TINY = ['stages=[{name="fill", steps=100}, {name="load", steps=400, closure_stress_psi=2000}]',

@@ -8,7 +8,8 @@ import math
 
 import pytest
 
-from demdeck import physics, verify
+from demdeck import physics
+from demdeck.analysis import verify
 from demdeck.errors import ParseError
 from demdeck.parsers.dump import all_finite, read_dump
 

@@ -55,3 +55,15 @@ class ParseError(DemError):
 
     def __reduce__(self):  # the same error out of a worker process (pickling passes only `args` by default)
         return type(self), (self.path, self.message, self.line)
+
+
+class StudyError(DemError):
+    """A study file or study directory is malformed, or a case in it is invalid."""
+
+    exit_code = 2
+
+
+class ExecutorError(DemError):
+    """The executor cannot run here (sbatch missing, a submission refused)."""
+
+    exit_code = 5

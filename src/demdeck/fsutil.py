@@ -33,3 +33,20 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
 
 def write_json_atomic(path: Path, data) -> None:
     write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+
+
+def data_dir(name: str) -> Path:
+    """A data folder that ships inside the package: `templates` or `meshes`. The build maps the
+    project's top-level folders of these names to the packages `demdeck.templates` and `demdeck.meshes`
+    (pyproject.toml), so a wheel carries them and an editable install finds them in the checkout."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(f"demdeck.{name}")
+    if spec is not None and spec.submodule_search_locations:
+        for loc in spec.submodule_search_locations:
+            if Path(loc).is_dir():
+                return Path(loc)
+    here = Path(__file__).resolve().parents[2] / name  # a source tree on sys.path without an install
+    if here.is_dir():
+        return here
+    raise FileNotFoundError(f"demdeck's {name}/ folder is not installed with the package: reinstall demdeck")

@@ -9,10 +9,9 @@ oscillator from the seed's hand calculation; LIGGGHTS' effective moduli from its
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from .materials import PLATEN_STEEL, Material, proppant
-from .scene import AXES, Scene
+from demdeck.scene.materials import PLATEN_STEEL, Material, proppant
+from demdeck.scene.model import AXES, Scene
 
 
 def rayleigh_time(radius_m: float, density: float, youngs: float, poisson: float) -> float:
@@ -51,37 +50,6 @@ def sphere_mass(diameter: float, density: float) -> float:
     return density * math.pi / 6.0 * diameter ** 3
 
 
-# ---------------------------------------------------------------- scene-level estimates
-@dataclass(frozen=True)
-class Estimate:
-    rayleigh_time_s: float
-    hertz_time_s: float
-    hertz_speed_m_s: float
-    dt_s: float
-    dt_over_rayleigh: float
-    steps_per_contact: float
-    particles: int
-    steps: int
-    particle_steps: float
-    loose_steps: int            # before the pack jams under the servo platen (or no servo load at all)
-    loaded_steps: int           # the jammed pack under load
-    cost_per_step_s: float
-    cost_per_particle_step_loose_s: float
-    cost_per_particle_step_loaded_s: float
-    startup_s: float
-    predicted_wall_s: float
-    youngs_modulus_pa: float
-    stage_steps: tuple[tuple[str, int], ...]
-
-    def as_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
-        d["stage_steps"] = dict(self.stage_steps)
-        return d
-
-
-#: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
-#: like the CI's (LIGGGHTS 3.8, ENGINES.md: 4.27 M particle-steps/s for a settled 5k bed).
-DEFAULT_COST_PER_PARTICLE_STEP_S = 1.0 / 4.27e6
 #: Packing fraction at which grains pushed by a servo platen jam and the load builds: on the proppant
 #: scene (inserted at 0.35) the platen stress passed 5 % of its 2000 psi target at 0.53 (0.554 once held).
 JAMMING_FRACTION = 0.53
@@ -225,7 +193,7 @@ def approach_steps(scene: Scene, dt: float) -> int:
 def phase_steps(scene: Scene, dt: float) -> tuple[int, int]:
     """(loose, loaded) steps: the stages before the first one with a closure stress and that stage's
     approach (:func:`approach_steps`) are loose; the rest of the run holds a jammed, loaded pack, which
-    costs several times more per particle-step (more contacts, measured by calibration.py)."""
+    costs several times more per particle-step (more contacts, measured by the cost model, cost.py)."""
     left = approach_steps(scene, dt)
     loose = loaded = 0
     started = False
@@ -239,28 +207,6 @@ def phase_steps(scene: Scene, dt: float) -> tuple[int, int]:
     return loose, loaded
 
 
-def estimate(scene: Scene, model=None) -> Estimate:
-    """Closed-form numbers of a scene and its predicted wall time on one core, with the cost model
-    fitted to this machine's measured runs (calibration.CostModel; its built-in default without one)."""
-    if model is None:
-        from .calibration import DEFAULT as model
-    dt, tr = timestep(scene)
-    th, v = hertz_time(scene)
-    st = stage_steps(scene, dt)
-    n = particle_count(scene)
-    steps = sum(s for _, s in st)
-    loose, loaded = phase_steps(scene, dt)
-    return Estimate(
-        rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
-        steps_per_contact=th / dt, particles=n, steps=steps, particle_steps=float(n) * steps,
-        loose_steps=loose, loaded_steps=loaded, cost_per_step_s=model.per_step_s,
-        cost_per_particle_step_loose_s=model.per_particle_step_loose_s,
-        cost_per_particle_step_loaded_s=model.per_particle_step_loaded_s,
-        startup_s=model.startup(n), predicted_wall_s=model.predict(n, loose, loaded),
-        youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
-    )
-
-
 def neighbor_skin(scene: Scene) -> float:
     """Neighbour-list skin: half the smallest radius (short lists, rebuilds every few hundred steps)."""
     return 0.25 * smallest_diameter(scene)
@@ -269,8 +215,6 @@ def neighbor_skin(scene: Scene) -> float:
 #: Fewest time steps per Hertz contact that still integrate a collision (ENGINES.md: 6-10 is the
 #: accepted floor; below about 3 the velocity-Verlet scheme blows up).
 MIN_STEPS_PER_CONTACT = 6.0
-
-
 #: Longest stable step for packs with many lasting contacts (coordination >= 4): EDEM's guidance is
 #: 0.2-0.4 T_R; demdeck's proppant scene blew up at 0.8 T_R (docs/tradeoff.md).
 DENSE_PACK_MAX_FRACTION = 0.5

@@ -156,5 +156,12 @@ def nul_line(text: str) -> int | None:
 from .avetime import read_avetime  # noqa: E402
 from .log import Log, first_nan, lost_atoms, read_log, read_thermo  # noqa: E402
 from .stl import StlWall, read_stl, wall_position, wall_position_series  # noqa: E402
-from .vtk import (MeshStress, mesh_stress, mesh_stress_series, read_mesh_vtk,  # noqa: E402
-                  read_particles_series, read_particles_vtk, vtk_kind)
+from .vtk import (  # noqa: E402
+    MeshStress,
+    mesh_stress,
+    mesh_stress_series,
+    read_mesh_vtk,
+    read_particles_series,
+    read_particles_vtk,
+    vtk_kind,
+)

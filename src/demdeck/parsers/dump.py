@@ -9,6 +9,8 @@ dropped only with ``allow_partial_tail=True`` (default), so what a stopped run w
 
 from __future__ import annotations
 
+import io
+import os
 from pathlib import Path
 
 import numpy as np
@@ -107,3 +109,34 @@ def _int(path, text: str, line: int, what: str) -> int:
 def all_finite(df: pd.DataFrame) -> bool:
     """True if every value of every snapshot is a finite number (no NaN or inf)."""
     return bool(np.isfinite(df.drop(columns=["step"]).to_numpy()).all())
+
+
+def read_lammps_dump(path: str | os.PathLike) -> pd.DataFrame:
+    """One snapshot of a LAMMPS text `dump custom` file as a table (`step` plus the ITEM: ATOMS columns)."""
+    path = Path(path)
+    lines = path.read_text(errors="replace").splitlines()
+    try:
+        i_step = lines.index("ITEM: TIMESTEP")
+        step = int(lines[i_step + 1])
+        i_n = lines.index("ITEM: NUMBER OF ATOMS")
+        n = int(lines[i_n + 1])
+        i_atoms = next(k for k, ln in enumerate(lines) if ln.startswith("ITEM: ATOMS"))
+    except (ValueError, IndexError, StopIteration):
+        raise ParseError(path, "is not a LAMMPS text dump (ITEM: TIMESTEP / NUMBER OF ATOMS / ATOMS missing)") \
+            from None
+    cols = lines[i_atoms].split()[2:]
+    body = lines[i_atoms + 1:i_atoms + 1 + n]
+    if len(body) != n:
+        raise ParseError(path, f"declares {n} atoms but holds {len(body)} rows (truncated)", i_atoms + 1 + len(body))
+    try:
+        data = np.loadtxt(io.StringIO("\n".join(body)), ndmin=2) if n else np.zeros((0, len(cols)))
+    except ValueError as exc:
+        raise ParseError(path, f"atom rows are not numbers ({exc})", i_atoms + 2) from None
+    if data.shape[1] != len(cols):
+        raise ParseError(path, f"rows have {data.shape[1]} values for {len(cols)} columns", i_atoms + 2)
+    df = pd.DataFrame(data, columns=cols)
+    for c in ("id", "type"):
+        if c in df:
+            df[c] = df[c].astype(np.int64)
+    df.insert(0, "step", step)
+    return df

@@ -1,0 +1,7 @@
+"""`python -m demdeck.cli`."""
+
+import sys
+
+from demdeck.cli import main
+
+sys.exit(main())

@@ -1,0 +1,115 @@
+"""`demdeck verify` and `demdeck tradeoff`: registered on demdeck's parser by `add_commands(subparsers)`
+from cli.build_parser."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from demdeck.analysis.tradeoff import (
+    BASELINE,
+    COHESION_J_M3,
+    DUMP_EVERY,
+    FEATURE_COLUMNS,
+    KNOB_COLUMNS,
+    KNOBS,
+    QUANTITIES,
+    REPEAT,
+    ROLLING_FRICTION,
+    _write,
+    feature_variants,
+    features_figure,
+    figure,
+    run,
+    run_features,
+)
+from demdeck.cost import _size
+from demdeck.errors import DemError
+
+
+def cmd_verify(args) -> int:
+    from demdeck.analysis import verify
+    from demdeck.engines import ENGINES
+
+    engines = list(ENGINES) if args.engine == "all" else [args.engine]
+    records = verify.run(engines, workdir=args.keep, jobs=args.jobs)
+    if args.json:
+        print(json.dumps(verify.records_json(records), indent=1))
+    else:
+        print(verify.format_table(records))
+    return 0 if records and all(r.passed for r in records) else 1
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("verify", help="particle-impact benchmarks (Chung & Ooi 2011, the seed's hand "
+                                      "calculations) on real decks against closed forms")
+    p.add_argument("--engine", choices=("liggghts", "lammps", "all"), default="all")
+    p.add_argument("--json", action="store_true", help="print the records as a JSON list")
+    p.add_argument("--jobs", type=int, default=2, help="cases run at once (default 2)")
+    p.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                   help="keep the run directories under DIR (default: a temporary folder, removed)")
+    p.set_defaults(func=cmd_verify)
+    _add_tradeoff(sub)
+
+
+def cmd_tradeoff(args) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.features:
+        return _cmd_features(args, out)
+    df, best = run(args.study, args.knob, args.values, args.engine, out, args.overrides, args.jobs, args.tol)
+    _write(df, out, args.knob, KNOB_COLUMNS)
+    if (df["status"] == "completed").any():
+        fig = figure(df, args.knob, out / f"tradeoff_{args.knob}.png", f"{Path(args.study).stem}: {args.knob}")
+        print(f"\nfigure: {fig}")
+    if best is None:
+        print(f"no setting is within {args.tol:g} of the most accurate one")
+        return 1
+    print(f"cheapest within {args.tol:g}: {args.knob} = {best['value']:g} ({best['wall_s']:.3g} s, "
+          f"{int(best['steps'])} steps, max error {best['max_err']:.3g})")
+    return 0
+
+
+def _cmd_features(args, out: Path) -> int:
+    if args.values is not None or args.jobs != 1:
+        raise DemError("--features runs one setting at a time on the scene as given: --values and --jobs "
+                       "belong to --knob")
+    variants = feature_variants(args.rolling_friction, args.cohesion, tuple(args.dump_every))
+    df = run_features(args.study, variants, args.engine, out, args.overrides, args.repeat)
+    _write(df, out, "features", FEATURE_COLUMNS)
+    fig = features_figure(df, out / "tradeoff_features.png", f"{Path(args.study).stem}: optional features")
+    print(f"\nfigure: {fig}")
+    for _, r in df[(df["variant"] != BASELINE) & (df["pairs"] > 0)].iterrows():
+        change = max(abs(r[f"change_{q}"]) for q in QUANTITIES)
+        print(f"{r['variant']}: {100 * (r['cost_ratio'] - 1):+.1f} % wall time (median of {int(r['pairs'])} "
+              f"paired ratio(s), {r['ratio_min']:.3g}-{r['ratio_max']:.3g}), {_size(r['dump_bytes'])} "
+              f"under post/, largest change {100 * change:.3g} %")
+    return 0 if (df["status"] == "completed").all() else 1
+
+
+def _add_tradeoff(sub) -> None:
+    p = sub.add_parser("tradeoff", help="wall time versus the error of stress, strain and packing fraction: a "
+                                        "cost knob at several settings, or the optional features' costs")
+    p.add_argument("study", type=Path, help="scene file (TOML)")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--knob", choices=tuple(KNOBS), help="run the scene at several settings of this knob")
+    what.add_argument("--features", action="store_true",
+                      help="run the scene as given and with each optional feature switched on (rolling "
+                           "friction, cohesion, particle VTK dumps), paired, one run at a time")
+    p.add_argument("--values", type=float, nargs="+", default=None, help="--knob settings")
+    p.add_argument("--tol", type=float, default=0.01, help="relative error allowed (default 0.01)")
+    p.add_argument("--engine", default="liggghts")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--jobs", type=int, default=1, help="--knob settings run at once (wall times compete if > 1)")
+    p.add_argument("--out", type=Path, default=Path("runs/tradeoff"))
+    f = p.add_argument_group("--features")
+    f.add_argument("--rolling-friction", type=float, default=ROLLING_FRICTION,
+                   help=f"contact.rolling_friction of its variant (default {ROLLING_FRICTION:g})")
+    f.add_argument("--cohesion", type=float, default=COHESION_J_M3, metavar="J_M3",
+                   help=f"contact.cohesion_energy_density_j_m3 of its variant (default {COHESION_J_M3:g})")
+    f.add_argument("--dump-every", type=int, nargs="+", default=list(DUMP_EVERY), metavar="STEPS",
+                   help="one variant per outputs.particles_vtk_every_steps (default "
+                        f"{' '.join(map(str, DUMP_EVERY))})")
+    f.add_argument("--repeat", type=int, default=REPEAT,
+                   help=f"paired rounds: the baseline, then each variant (default {REPEAT})")
+    p.set_defaults(func=cmd_tradeoff)

@@ -1,0 +1,155 @@
+"""Command-line front end of studies: `sweep`, `status`, `collect` and `report`.
+
+`add_commands(subparsers)` registers them on demdeck's parser (cli.build_parser). As in cli.py, every
+error is a DemError that cli.main prints as one sentence with its exit code.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from demdeck.errors import DemError, EngineFailed
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _executor(args):
+    from demdeck.sweep.pool import LocalExecutor
+    from demdeck.sweep.slurm import SlurmExecutor
+
+    if args.executor == "local":
+        return LocalExecutor(jobs=args.jobs, np=args.np, progress=None if not args.no_progress else False)
+    return SlurmExecutor(np=args.np, jobs=args.jobs, partition=args.partition, time_limit=args.time_limit,
+                         account=args.account, extra_args=args.slurm_args, wait=not args.no_wait,
+                         progress=None if not args.no_progress else False)
+
+
+def cmd_sweep(args) -> int:
+    from demdeck.sweep.driver import sweep
+    from demdeck.sweep.studyfile import load_study
+
+    study = load_study(args.study, args.overrides, engine=args.engine)
+    if args.dry_run:
+        rows = [(c.case_id, c.label(), f"{c.particles}", f"{c.steps}", f"{c.predicted_wall_s:.3g}")
+                for c in study.cases]
+        _print_rows(("case", "parameters", "particles", "steps", "predicted_s"), rows)
+        total = sum(c.predicted_wall_s for c in study.cases)
+        print(f"{len(study.cases)} cases, predicted {total:.3g} s of engine time on 1 core each")
+        return 0
+    if args.executor == "slurm":
+        sl = study.slurm
+        args.partition = args.partition or sl.get("partition")
+        args.time_limit = args.time_limit or sl.get("time_limit")
+        args.account = args.account or sl.get("account")
+        args.slurm_args = list(sl.get("extra_args", [])) + list(args.slurm_args)
+    executor = _executor(args)
+    summary = sweep(study, args.out, executor, retry_failed=args.retry_failed, timeout_s=args.timeout, log=_log)
+    done, failed, pending = summary.count("done"), summary.count("failed"), summary.count("pending")
+    running = summary.count("running")
+    _log(f"sweep {study.name}: {summary.total} cases: {done} done, {failed} failed, {running} running, "
+         f"{pending} pending; ran {len(summary.ran)} in {summary.wall_s:.1f} s; results in {args.out}")
+    if failed:
+        first = next(s for s in summary.states.values() if s.state == "failed")
+        raise EngineFailed(f"{failed} of {summary.total} cases failed (first: {first.case_id}: {first.detail}); "
+                           f"`demdeck status {args.out}` lists them and `--retry-failed` runs them again")
+    if (pending or running) and not (args.executor == "slurm" and args.no_wait):
+        raise DemError(f"{pending + running} of {summary.total} cases are not finished; "
+                       f"`demdeck status {args.out}` shows them, and re-running the sweep runs them")
+    return 0
+
+
+def _print_rows(header, rows) -> None:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
+    for row in (header, *rows):
+        print("  ".join(str(v).ljust(w) for v, w in zip(row, widths)).rstrip())
+
+
+def cmd_status(args) -> int:
+    from demdeck.sweep.state import STATES, DriverLock, case_states, read_study_dir
+
+    data = read_study_dir(args.dir)
+    states = case_states(args.dir)
+    params = {c["case_id"]: c for c in data["cases"]}
+    counts = {s: sum(1 for v in states.values() if v.state == s) for s in STATES}
+    driver = DriverLock.holder(Path(args.dir))
+    if args.json:
+        print(json.dumps({"study": data.get("name"), "counts": counts, "driver": driver,
+                          "cases": [{"case_id": k, "state": v.state, "detail": v.detail,
+                                     "params": params[k]["params"]} for k, v in states.items()]}, indent=2))
+        return 0
+    from demdeck.sweep.studyfile import _short
+
+    rows = []
+    for cid, st in states.items():
+        label = ", ".join(f"{k}={_short(v)}" for k, v in params[cid]["params"].items())
+        rows.append((cid, st.state, label, st.detail))
+    _print_rows(("case", "state", "parameters", "detail"), rows)
+    print(f"{data.get('name')}: {len(states)} cases: " + ", ".join(f"{counts[s]} {s}" for s in STATES)
+          + (f"; a sweep is working on it (pid {driver.get('pid')}, {driver.get('executor')})" if driver else ""))
+    return 0
+
+
+def cmd_collect(args) -> int:
+    from demdeck.sweep.collect import collect
+
+    res = collect(args.dir)
+    print(f"collected {res.n_done} done case(s), {len(res.table)} rows: {res.parquet} and {res.csv}; "
+          f"one row per case in {res.cases_csv}")
+    if res.n_missing:
+        _log(f"demdeck: {res.n_missing} case(s) not done are not in the table (`demdeck status {args.dir}`)")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from demdeck.analysis.report import write_report
+
+    rep = write_report(args.dir, paraview=not args.no_paraview, fraction=args.fraction)
+    print(f"report: {rep.markdown} and {rep.html} ({len(rep.figures)} figures, {rep.n_done} done case(s)"
+          + (f", {rep.n_pvd} ParaView collections" if rep.n_pvd else "") + ")")
+    return 0
+
+
+def add_commands(sub) -> None:
+    """Register `sweep`, `status`, `collect` and `report` on demdeck's sub-command parser."""
+    p = sub.add_parser("sweep", help="run a study's cases (resumable: finished cases are kept)")
+    p.add_argument("study", type=Path, help="study file (TOML with a [sweep] table)")
+    p.add_argument("--out", type=Path, required=True, help="study directory (created; reused to resume)")
+    p.add_argument("--executor", choices=("local", "slurm"), default="local")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="cases at a time (local: default cores // --np; slurm: array concurrency)")
+    p.add_argument("--np", type=int, default=1, help="MPI ranks per case")
+    p.add_argument("--engine", default=None, help="default engine of the cases (the study's `engine`)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a value of the base scene by its dotted path (repeatable)")
+    p.add_argument("--timeout", type=float, default=None, help="stop each case's engine after this many seconds")
+    p.add_argument("--retry-failed", action="store_true", help="run failed cases again")
+    p.add_argument("--dry-run", action="store_true", help="list the cases and their predicted cost; run nothing")
+    p.add_argument("--no-progress", action="store_true", help="no live progress line, one line per case")
+    g = p.add_argument_group("slurm")
+    g.add_argument("--partition", default=None)
+    g.add_argument("--time-limit", default=None, help="per case, as sbatch --time (e.g. 01:00:00)")
+    g.add_argument("--account", default=None)
+    g.add_argument("--slurm-arg", dest="slurm_args", action="append", default=[], metavar="ARG",
+                   help="extra sbatch argument, e.g. --slurm-arg=--qos=debug (repeatable)")
+    g.add_argument("--no-wait", action="store_true", help="submit and return; `demdeck status` follows the jobs")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("status", help="cases of a study directory: done, failed, running, pending")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_status)
+
+    p = sub.add_parser("collect", help="all cases' stress tables in one table (Parquet and CSV)")
+    p.add_argument("dir", type=Path)
+    p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("report", help="Markdown and HTML report with figures, and ParaView collections")
+    p.add_argument("dir", type=Path)
+    p.add_argument("--fraction", type=float, default=0.5,
+                   help="plateau window: the last FRACTION of each stage's rows (default 0.5)")
+    p.add_argument("--no-paraview", action="store_true", help="do not write the .pvd collections")
+    p.set_defaults(func=cmd_report)

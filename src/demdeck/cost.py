@@ -1,0 +1,386 @@
+"""The cost of a run: the cost model calibrated from this machine's runs, the estimate of a scene,
+the output budget, and the guards that refuse a scene before it starts.
+
+## Cost model
+The cost model, calibrated from measured runs and stored, not hard-coded.
+
+wall time x ranks = startup + sum over the phases of steps x (per_step + particles x per_particle_step[phase])
+startup = startup_s + particles x startup_per_particle_s
+
+Two phases, because a particle-step does not cost the same all run long (measured on the proppant
+scene: about 0.1 s per 1000 steps of 1400 grains while the platen compacts the loose grains, up to ten
+times that once the pack has jammed and holds the load): *loose* (before the servo platen's load
+builds) and *loaded*. `per_step` is what a step costs whatever the particle count (mesh walls, the
+servo, fixes, output); `startup` is reading, insertion and set-up outside the engine's loops.
+
+Every completed run records, per engine, the seconds and steps of each phase, read from the run's
+thermo `cpu` column (the engines' elapsed loop time, at each output interval) and the servo wall's
+averaged force (an interval is loaded once that stress passes :data:`LOADED_FRACTION` of the scene's
+lowest closure stress), and the startup (wall time less the loop times). `fit()` solves the
+coefficients by non-negative least squares on relative errors (small and large runs weigh alike) over
+the last :data:`KEEP` records. Coefficients the records cannot tell apart fall back: with one particle
+count only, `per_step` is 0 (all of it per particle-step); a phase never measured costs what the other
+does. Before any run the measured LIGGGHTS default of ENGINES.md is used. Records live in
+$DEMDECK_HOME/costs.json (default ~/.local/share/demdeck).
+
+
+## Output budget
+Output budget: how many bytes a scene's dumps will write, estimated before it runs.
+
+Output volume, not compute, is what kills sweeps (two short LIGGGHTS tutorials wrote 130+ MB each).
+`output_bytes(scene, meshes, engine)` counts the dumps the backends write for the scene (what, how
+many files, how many bytes) from its steps and intervals, its particle count and its mesh triangles;
+`check_output_budget(...)` refuses a scene above `outputs.max_output_bytes` (default 2 GB; 0 = no limit; `demdeck
+run --max-output 20G` raises it), naming the estimate. `engines.prepare` calls it (through `guard`) after the
+stability checks.
+
+Bytes per item are calibrated on files the engines wrote (tests/data and a `demdeck run` of
+studies/smoke.toml; tests/test_faults.py re-checks them against the real files), per dump:
+
+| output (LIGGGHTS backend)                      | bytes                                          |
+|------------------------------------------------|------------------------------------------------|
+| mesh VTK, binary, `stress area`                | 280 + 92 per triangle (36 points, 8 offset, 24 connectivity, 3 x 8 cell data) |
+| particle VTK, binary, 15 fields, + bounding box| 301 + 116 per particle, + 218                   |
+| wall STL, ASCII (`%g` coordinates)             | 47 + 170 per triangle                           |
+| averages file (`fix ave/time`), per row        | 8 + 7 per value (header 60 + 17 per value)      |
+| log + screen, per thermo row                   | 2 x 55 (fixed 9 KB)                             |
+
+LAMMPS backend: no VTK or STL dump (not written); particles as text (`dump custom`, `%.15g`): 200 +
+290 per particle, every number at full length: an upper bound (the smoke run writes 0.55-0.65 of it,
+zeros and round values print short; tests/test_faults.py). The rest are estimates, not bounds: `%g`
+numbers vary in length by a few bytes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import statistics
+from dataclasses import dataclass
+from pathlib import Path
+
+from demdeck.errors import SceneError
+from demdeck.fsutil import write_json_atomic
+from demdeck.physics import hertz_time, particle_count, particle_material, phase_steps, stage_steps, timestep
+from demdeck.scene.model import Scene
+
+#: calibrated bytes of the output budget (see the module docstring)
+MESH_VTK_HEADER, MESH_VTK_PER_TRIANGLE = 280, 92
+PARTICLE_VTK_HEADER, PARTICLE_VTK_PER_PARTICLE, BOUNDING_BOX_VTK = 301, 116, 218
+STL_HEADER, STL_PER_TRIANGLE = 47, 170
+AVERAGES_HEADER, AVERAGES_HEADER_PER_VALUE, AVERAGES_ROW, AVERAGES_PER_VALUE = 60, 17, 8, 7
+LOG_FIXED, LOG_PER_ROW = 9000, 110
+LAMMPS_DUMP_HEADER, LAMMPS_DUMP_PER_PARTICLE = 200, 290
+
+#: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
+#: like the CI's (LIGGGHTS 3.8, ENGINES.md: 4.27 M particle-steps/s for a settled 5k bed).
+DEFAULT_COST_PER_PARTICLE_STEP_S = 1.0 / 4.27e6
+KEEP = 50
+#: the servo wall's averaged stress above this fraction of the scene's lowest closure stress is "loaded"
+LOADED_FRACTION = 0.05
+PHASES = ("loose", "loaded")
+_FIELDS = ("core_s", "particles", "loose_steps", "loose_s", "loaded_steps", "loaded_s")
+
+
+@dataclass(frozen=True)
+class CostModel:
+    per_step_s: float
+    per_particle_step_loose_s: float
+    per_particle_step_loaded_s: float
+    startup_s: float = 0.0
+    startup_per_particle_s: float = 0.0
+    records: int = 0
+
+    def startup(self, particles: int) -> float:
+        return self.startup_s + particles * self.startup_per_particle_s
+
+    def predict(self, particles: int, loose_steps: int, loaded_steps: int, ranks: int = 1) -> float:
+        loop = (loose_steps * (self.per_step_s + particles * self.per_particle_step_loose_s)
+                + loaded_steps * (self.per_step_s + particles * self.per_particle_step_loaded_s))
+        return (self.startup(particles) + loop) / max(ranks, 1)
+
+
+DEFAULT = CostModel(0.0, DEFAULT_COST_PER_PARTICLE_STEP_S, DEFAULT_COST_PER_PARTICLE_STEP_S)
+
+
+def store_path() -> Path:
+    home = os.environ.get("DEMDECK_HOME") or Path.home() / ".local" / "share" / "demdeck"
+    return Path(home) / "costs.json"
+
+
+def _good(r) -> bool:
+    return (isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) and r[k] >= 0 for k in _FIELDS)
+            and r["core_s"] > 0 and r["particles"] > 0 and r["loose_steps"] + r["loaded_steps"] > 0)
+
+
+def _records() -> dict[str, list[dict]]:
+    """The stored records, per engine; anything malformed (or from an older format) is left out."""
+    try:
+        data = json.loads(store_path().read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    return {engine: [r for r in recs if _good(r)] for engine, recs in data.items() if isinstance(recs, list)}
+
+
+def _lstsq(cols: list[list[float]], y: list[float]) -> list[float] | None:
+    """Least squares of `y` on a few columns, by modified Gram-Schmidt on unit-scaled columns (plain
+    Python: `demdeck render` fits the model and should not import numpy); None if they are dependent."""
+    scale = [math.sqrt(sum(v * v for v in c)) for c in cols]
+    if min(scale) == 0.0:
+        return None
+    q = [[v / sc for v in c] for c, sc in zip(cols, scale)]
+    k = len(q)
+    r = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        for i in range(j):
+            r[i][j] = sum(a * b for a, b in zip(q[i], q[j]))
+            q[j] = [b - r[i][j] * a for a, b in zip(q[i], q[j])]
+        r[j][j] = math.sqrt(sum(v * v for v in q[j]))
+        if r[j][j] < 1e-12:
+            return None
+        q[j] = [v / r[j][j] for v in q[j]]
+    qty = [sum(a * b for a, b in zip(qj, y)) for qj in q]
+    x = [0.0] * k
+    for i in reversed(range(k)):
+        x[i] = (qty[i] - sum(r[i][m] * x[m] for m in range(i + 1, k))) / r[i][i]
+    return [xi / sc for xi, sc in zip(x, scale)]
+
+
+def _nnls(cols: list[list[float]], y: list[float]) -> list[float]:
+    """Non-negative least squares of a few unknowns: the best of the unconstrained solutions on every
+    subset of the columns that comes out non-negative (exact for a handful of columns)."""
+    best, best_res = [0.0] * len(cols), sum(v * v for v in y)
+    for keep in itertools.product((False, True), repeat=len(cols)):
+        idx = [i for i, k in enumerate(keep) if k]
+        sol = _lstsq([cols[i] for i in idx], y) if idx else None
+        if sol is None or min(sol) < 0:
+            continue
+        res = sum((sum(x * cols[i][row] for x, i in zip(sol, idx)) - v) ** 2 for row, v in enumerate(y))
+        if res < best_res - 1e-15 * best_res:
+            best, best_res = [0.0] * len(cols), res
+            for x, i in zip(sol, idx):
+                best[i] = x
+    return best
+
+
+def fit(records: list[dict]) -> CostModel:
+    if not records:
+        return DEFAULT
+    sizes = {r["particles"] for r in records}
+    cols: list[list[float]] = [[], [], []]       # per step, per loose and per loaded particle-step
+    for r in records:
+        for k, phase in enumerate(PHASES):
+            steps, secs = r[f"{phase}_steps"], r[f"{phase}_s"]
+            if steps > 0 and secs > 0:           # relative errors: each row divided by its seconds
+                cols[0].append(steps / secs if len(sizes) > 1 else 0.0)   # per_step needs two particle counts
+                cols[1].append(steps * r["particles"] / secs if k == 0 else 0.0)
+                cols[2].append(steps * r["particles"] / secs if k == 1 else 0.0)
+    if not cols[0]:
+        return DEFAULT
+    a, b_loose, b_loaded = _nnls(cols, [1.0] * len(cols[0]))
+    if b_loose <= 0 and b_loaded <= 0:
+        return DEFAULT
+    b_loose, b_loaded = b_loose or b_loaded, b_loaded or b_loose
+    start = [max(0.0, r["core_s"] - r["loose_s"] - r["loaded_s"]) for r in records]
+    if len(sizes) > 1:
+        w = [1.0 / max(s, 0.05) for s in start]  # relative, but a start-up of ~0 s weighs as 50 ms
+        c0, c1 = _nnls([w, [r["particles"] * wi for r, wi in zip(records, w)]], [s * wi for s, wi in zip(start, w)])
+    else:
+        c0, c1 = statistics.median(start), 0.0
+    return CostModel(a, b_loose, b_loaded, c0, c1, len(records))
+
+
+def load_model(engine: str) -> CostModel:
+    return fit(_records().get(engine, []))
+
+
+def measure_phases(thermo, forces: dict[int, float], threshold: float | None) -> dict[str, float]:
+    """Loop seconds and steps of each phase of a run, from its thermo rows (``run``, ``step``, ``cpu``:
+    elapsed loop seconds, restarting at each run) and the servo wall's averaged normal stress at each
+    output step (``forces``: step -> Pa). ``threshold`` None: no servo load, all loose."""
+    out = {f"{p}_{q}": 0.0 for p in PHASES for q in ("steps", "s")}
+    loaded = False
+    for _, block in thermo.groupby("run", sort=True):
+        steps, cpu = block["step"].to_numpy(), block["cpu"].to_numpy(float)
+        for i in range(1, len(steps)):
+            if threshold is not None and not loaded:
+                loaded = forces.get(int(steps[i]), 0.0) >= threshold
+            phase = "loaded" if loaded else "loose"
+            out[f"{phase}_steps"] += int(steps[i] - steps[i - 1])
+            out[f"{phase}_s"] += max(0.0, float(cpu[i] - cpu[i - 1]))
+    return out
+
+
+def record_run(engine: str, wall_s: float, particles: int, phases: dict[str, float], np_ranks: int = 1) -> None:
+    """Store one measured run: its core-seconds (wall time x ranks) and its phases (measure_phases)."""
+    rec = {"core_s": wall_s * np_ranks, "particles": particles,
+           **{k: (v * np_ranks if k.endswith("_s") else v) for k, v in phases.items()}}
+    if not _good(rec):
+        return
+    recs = _records()
+    recs.setdefault(engine, []).append(rec)
+    recs[engine] = recs[engine][-KEEP:]
+    path = store_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, recs)
+
+
+# ---------------------------------------------------------------- scene-level estimates
+@dataclass(frozen=True)
+class Estimate:
+    rayleigh_time_s: float
+    hertz_time_s: float
+    hertz_speed_m_s: float
+    dt_s: float
+    dt_over_rayleigh: float
+    steps_per_contact: float
+    particles: int
+    steps: int
+    particle_steps: float
+    loose_steps: int            # before the pack jams under the servo platen (or no servo load at all)
+    loaded_steps: int           # the jammed pack under load
+    cost_per_step_s: float
+    cost_per_particle_step_loose_s: float
+    cost_per_particle_step_loaded_s: float
+    startup_s: float
+    predicted_wall_s: float
+    youngs_modulus_pa: float
+    stage_steps: tuple[tuple[str, int], ...]
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["stage_steps"] = dict(self.stage_steps)
+        return d
+
+
+def estimate(scene: Scene, model=None) -> Estimate:
+    """Closed-form numbers of a scene and its predicted wall time on one core, with the cost model
+    fitted to this machine's measured runs (calibration.CostModel; its built-in default without one)."""
+    if model is None:
+        from demdeck.cost import DEFAULT as model
+    dt, tr = timestep(scene)
+    th, v = hertz_time(scene)
+    st = stage_steps(scene, dt)
+    n = particle_count(scene)
+    steps = sum(s for _, s in st)
+    loose, loaded = phase_steps(scene, dt)
+    return Estimate(
+        rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
+        steps_per_contact=th / dt, particles=n, steps=steps, particle_steps=float(n) * steps,
+        loose_steps=loose, loaded_steps=loaded, cost_per_step_s=model.per_step_s,
+        cost_per_particle_step_loose_s=model.per_particle_step_loose_s,
+        cost_per_particle_step_loaded_s=model.per_particle_step_loaded_s,
+        startup_s=model.startup(n), predicted_wall_s=model.predict(n, loose, loaded),
+        youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
+    )
+
+
+@dataclass(frozen=True)
+class OutputBudget:
+    """The estimate: (what, files, bytes) per output, and the total."""
+
+    items: tuple[tuple[str, int, int], ...]
+    total_bytes: int
+
+    def as_dict(self) -> dict:
+        return {"total_bytes": self.total_bytes,
+                "items": [{"output": w, "files": f, "bytes": b} for w, f, b in self.items]}
+
+    def describe(self) -> str:
+        parts = ", ".join(f"{w} {_size(b)} ({f} file{'s' if f != 1 else ''})" for w, f, b in self.items if b)
+        return f"{_size(self.total_bytes)}: {parts}"
+
+
+def _size(n: float) -> str:
+    for unit, k in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= k:
+            return f"{n / k:.3g} {unit}"
+    return f"{int(n)} B"
+
+
+def _dumps(total_steps: int, every: int) -> int:
+    """Files of a dump every `every` steps over a run of `total_steps`: steps 0, every, 2 every, ..."""
+    return 0 if not every else total_steps // every + 1
+
+
+def _triangles(scene, meshes) -> dict[str, int]:
+    """Triangles per mesh wall: counted in the STL demdeck writes, else 2 per cell of a generated plate."""
+    out = {}
+    by_name = {m.name: m for m in (meshes or [])}
+    for spec in scene.walls.meshes:
+        m = by_name.get(spec.name)
+        if m is not None and m.stl:
+            out[spec.name] = max(1, bytes(m.stl).count(b"facet normal"))
+        else:
+            out[spec.name] = 2 * spec.cells_per_side ** 2
+    return out
+
+
+def output_bytes(scene, meshes=None, engine: str = "liggghts") -> OutputBudget:
+    """Estimated bytes of every output file the scene's run will write (see the module docstring)."""
+    from demdeck import physics
+
+    dt, _ = physics.timestep(scene)
+    total = sum(n for _, n in physics.stage_steps(scene, dt))
+    out = scene.outputs
+    n_particles = physics.particle_count(scene)
+    tris = _triangles(scene, meshes)
+    servo = scene.walls.servo.mesh if scene.walls.servo is not None else None
+    items: list[tuple[str, int, int]] = []
+    if engine == "liggghts":
+        n = _dumps(total, out.mesh_vtk_every_steps)
+        if n and tris:
+            items.append(("mesh VTK", n * len(tris),
+                          n * sum(MESH_VTK_HEADER + MESH_VTK_PER_TRIANGLE * t for t in tris.values())))
+        n = _dumps(total, out.wall_stl_every_steps)
+        if n and servo in tris:
+            items.append(("wall STL", n, n * (STL_HEADER + STL_PER_TRIANGLE * tris[servo])))
+        n = _dumps(total, out.particles_vtk_every_steps)
+        if n:
+            items.append(("particle VTK", 2 * n, n * (PARTICLE_VTK_HEADER + PARTICLE_VTK_PER_PARTICLE * n_particles
+                                                      + BOUNDING_BOX_VTK)))
+    else:
+        n = _dumps(total, out.particles_vtk_every_steps)
+        if n:
+            items.append(("particle dumps", n, n * (LAMMPS_DUMP_HEADER + LAMMPS_DUMP_PER_PARTICLE * n_particles)))
+    n = _dumps(total, out.particles_text_every_steps)
+    if n:  # post/trajectory.txt: one file, %.15g text rows like the LAMMPS particle dumps (both engines)
+        items.append(("trajectory", 1, n * (LAMMPS_DUMP_HEADER + LAMMPS_DUMP_PER_PARTICLE * n_particles)))
+    values = 3 * len(tris) + (3 if servo is not None else 0)
+    rows = total // out.every_steps
+    if values:
+        items.append(("averages", 1, AVERAGES_HEADER + AVERAGES_HEADER_PER_VALUE * values
+                      + rows * (AVERAGES_ROW + AVERAGES_PER_VALUE * values)))
+    items.append(("log and screen", 2, LOG_FIXED + LOG_PER_ROW * (rows + 2 * len(scene.stages))))
+    return OutputBudget(tuple(items), int(sum(b for _, _, b in items)))
+
+
+def check_output_budget(scene, meshes=None, engine: str = "liggghts") -> OutputBudget:
+    """The estimate; SceneError naming it if it exceeds `outputs.max_output_bytes` (0 = no limit)."""
+    budget = output_bytes(scene, meshes, engine)
+    limit = scene.outputs.max_output_bytes
+    if limit and budget.total_bytes > limit:
+        raise SceneError(f"the run would write about {budget.describe()}, above outputs.max_output_bytes = "
+                         f"{_size(limit)}: dump less often (outputs.*_every_steps), or raise the budget "
+                         f"(--max-output, or outputs.max_output_bytes)")
+    return budget
+
+
+# ---------------------------------------------------------------- the guards
+#: cost guard: a scene predicted to run longer than this on 1 core is refused unless allow_long_run
+LONG_RUN_S = 86400.0
+
+
+def guard(scene: Scene, est: Estimate, meshes=None, engine: str = "liggghts") -> None:
+    """Refuse, in one sentence, a scene predicted to run past a day on one core (unless it says
+    allow_long_run) or to write more than its output budget."""
+    if est.predicted_wall_s > LONG_RUN_S and not scene.allow_long_run:
+        raise SceneError(f"scene '{scene.name}' is estimated to run {est.predicted_wall_s / 86400:.3g} days "
+                         f"on 1 core ({est.particles} particles x {est.steps} steps = {est.particle_steps:.3g} "
+                         f"particle-steps); refused before it starts: set allow_long_run = true in the scene "
+                         f"(or pass --allow-long) to run it on purpose")
+    check_output_budget(scene, meshes, engine)

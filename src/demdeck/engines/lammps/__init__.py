@@ -1,0 +1,2 @@
+"""LAMMPS (the PyPI `lammps` module): backend, runner, the child process that runs the deck, and the module loader.
+"""

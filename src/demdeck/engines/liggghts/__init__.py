@@ -1,0 +1,2 @@
+"""LIGGGHTS 3.8 (Debian's binary): the backend that compiles decks and the runner that executes them.
+"""

@@ -1,0 +1,211 @@
+"""LIGGGHTS 3.8 backend: `check(scene)` and a pure `compile(scene, meshes) -> Deck`.
+
+Arithmetic (type matrices, seeds, servo force, steps) lives here; the templates in templates/liggghts/
+only format. A deck holds only what its scene asks for: no cohesion fix without cohesion, no mesh fixes
+without meshes, no dump that no reader needs.
+"""
+
+from __future__ import annotations
+
+import math
+
+from demdeck import __version__, physics
+from demdeck.engines.base import scene_capabilities
+from demdeck.engines.deck import Deck, Section, Word, Words, environment, render
+from demdeck.errors import UnsupportedFeature
+from demdeck.scene.meshes import WallMesh
+from demdeck.scene.model import AXES, Scene
+
+ENGINE = "liggghts"
+PARTICLE_TYPE, WALL_TYPE, PLANE_TYPE = 1, 2, 3
+
+CAPABILITIES = frozenset({"hertz", "hooke", "history", "no_history", "rolling_friction", "cohesion",
+                          "planes", "mesh_walls", "nonplanar_mesh", "servo", "vtk_dumps", "stl_dumps"})
+
+#: LIGGGHTS 3.8 sanity limits (ENGINES.md): E >= 5e6 Pa; above 1e9 Pa needs `hard_particles yes`.
+MIN_YOUNGS_PA = 5e6
+HARD_PARTICLES_ABOVE_PA = 1e9
+
+
+def check(scene: Scene) -> list[str]:
+    """Raise UnsupportedFeature/SceneError-worthy problems as one list of sentences (empty = fine)."""
+    problems = physics.stability_problems(scene)
+    e = physics.particle_material(scene).youngs_modulus_pa
+    if e < MIN_YOUNGS_PA:
+        base = scene.material.youngs_modulus_pa or physics.proppant(scene.material.proppant).youngs_modulus_pa
+        problems.append(f"material.softening leaves Young's modulus at {e:.3g} Pa; LIGGGHTS allows at least "
+                        f"{MIN_YOUNGS_PA:g} Pa (softening at most {base / MIN_YOUNGS_PA:.4g}"
+                        f"{'' if base >= MIN_YOUNGS_PA else '; material.youngs_modulus_pa is below it'})")
+    return problems
+
+
+def _primes_from(seed: int, count: int) -> list[int]:
+    """LIGGGHTS wants distinct prime seeds above 10000; derive them from the scene's one seed."""
+    out, n = [], max(seed, 10007)
+    while len(out) < count:
+        n += 1
+        if n > 2 and n % 2 and all(n % k for k in range(3, int(math.isqrt(n)) + 1, 2)):
+            out.append(n)
+    return out
+
+
+def _n_types(scene: Scene) -> int:
+    """Grains, platens, and (only when their friction differs) the primitive planes."""
+    return 3 if scene.walls.planes and scene.walls.plane_friction is not None else 2
+
+
+def _pair_matrix(n_types: int, grain: float, plane: float | None = None) -> list[float]:
+    """Symmetric type-pair matrix; pairs with the plane type take `plane`, every other pair `grain`."""
+    plane = grain if plane is None else plane
+    return [plane if PLANE_TYPE in (i, j) else grain
+            for i in range(1, n_types + 1) for j in range(1, n_types + 1)]
+
+
+def _model_words(scene: Scene) -> Words:
+    c = scene.contact
+    parts = ["model", c.model, "tangential", c.tangential]
+    if c.cohesion_energy_density_j_m3 is not None:
+        parts += ["cohesion", "sjkr"]
+    if c.rolling_friction is not None:
+        parts += ["rolling_friction", "cdt"]
+    return Words([Word(p) for p in parts])
+
+
+def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
+    env = environment(ENGINE)
+    part = physics.particle_material(scene)
+    wall = physics.wall_material(scene)
+    dt, tr = physics.timestep(scene)
+    model = _model_words(scene)
+    servo = scene.walls.servo
+    sections = []
+
+    nt = _n_types(scene)
+    sections.append(render(
+        env, "materials.j2", particle=Word(part.name), wall=Word(wall.name), n_types=nt,
+        youngs=[part.youngs_modulus_pa] + [wall.youngs_modulus_pa] * (nt - 1),
+        poisson=[part.poissons_ratio] + [wall.poissons_ratio] * (nt - 1),
+        restitution=_pair_matrix(nt, part.restitution),
+        friction=_pair_matrix(nt, part.friction, scene.walls.plane_friction)))
+    c = scene.contact
+    sections.append(render(
+        env, "contact.j2", model=model, n_types=nt,
+        rolling_friction=None if c.rolling_friction is None else _pair_matrix(nt, c.rolling_friction),
+        cohesion=(None if c.cohesion_energy_density_j_m3 is None
+                  else _pair_matrix(nt, c.cohesion_energy_density_j_m3)),
+        characteristic_velocity=c.characteristic_velocity_m_s if c.model == "hooke" else None))
+    sections.append(render(env, "timestep.j2", dt=dt, rayleigh=tr, fraction=dt / tr))
+    g = math.sqrt(sum(a * a for a in scene.gravity_m_s2))
+    if g > 0:
+        sections.append(render(env, "gravity.j2", magnitude=g,
+                               direction=[a / g for a in scene.gravity_m_s2]))
+    if scene.walls.planes:
+        planes = [dict(id=Word(f"plane_{p.name}"), axis=Word(p.axis), position=p.position_m)
+                  for p in scene.walls.planes]
+        sections.append(render(env, "planes.j2", planes=planes, model=model,
+                               wall_type=PLANE_TYPE if nt == 3 else WALL_TYPE))
+    stages = scene.stages
+    first_target = next((s.target_stress_pa for s in stages if s.target_stress_pa is not None), None)
+    mesh_ctx = []
+    for m in meshes:
+        ctx = dict(id=Word(f"mesh_{m.name}"), file=Word(f"meshes/{m.name}.stl"), servo=False)
+        if servo is not None and servo.mesh == m.name:
+            axis = [0.0, 0.0, 0.0]
+            axis[AXES.index(m.axis)] = 1.0
+            ctx.update(servo=True, com=list(m.centre), axis=axis, vel_max=servo.vel_max_m_s,
+                       kp=servo.kp, ki=servo.ki, kd=servo.kd,
+                       target=physics.servo_force(scene, m.area_m2, first_target) or servo.direction * 1.0)
+        mesh_ctx.append(ctx)
+    if meshes:
+        sections.append(render(env, "meshes.j2", meshes=mesh_ctx, model=model, wall_type=WALL_TYPE))
+
+    sections.append(_insertion(env, scene, part.density_kg_m3))
+
+    out = scene.outputs
+    columns, names = [], []
+    for m in meshes:
+        fid = f"mesh_{m.name}"
+        columns += [Word(f"f_{fid}[{k}]") for k in (1, 2, 3)]
+        names += [f"{m.name}.f{a}" for a in AXES]
+        if servo is not None and servo.mesh == m.name:
+            columns += [Word(f"f_{fid}[{k}]") for k in (10, 11, 12)]
+            names += [f"{m.name}.{a}" for a in AXES]
+    dumps, walls_manifest = [], []
+    for m in meshes:
+        is_servo = servo is not None and servo.mesh == m.name
+        vtk = stl = None
+        if out.mesh_vtk_every_steps:
+            vtk = f"post/mesh_{m.name}_*.vtk"
+            dumps.append(dict(id=Word(f"vtk_{m.name}"), style=Word("mesh/gran/VTK"),
+                              every=out.mesh_vtk_every_steps, pattern=Word(vtk),
+                              args=[Word("stress"), Word("area"), Word(f"mesh_{m.name}")], binary=True))
+        if out.wall_stl_every_steps and is_servo:
+            stl = f"post/wall_{m.name}_*.stl"
+            dumps.append(dict(id=Word(f"stl_{m.name}"), style=Word("stl"), every=out.wall_stl_every_steps,
+                              pattern=Word(stl), args=[Word(f"mesh_{m.name}")], binary=False))
+        walls_manifest.append(dict(name=m.name, kind="servo" if is_servo else "mesh", area_m2=m.area_m2,
+                                   inward_normal=list(m.inward_normal), vtk_pattern=vtk, stl_pattern=stl))
+    if out.particles_vtk_every_steps:
+        dumps.append(dict(id=Word("particles"), style=Word("custom/vtk"), every=out.particles_vtk_every_steps,
+                          pattern=Word("post/particles_*.vtk"),
+                          args=[Word(w) for w in ("id", "type", "x", "y", "z", "vx", "vy", "vz",
+                                                  "fx", "fy", "fz", "omegax", "omegay", "omegaz", "radius")],
+                          binary=True))
+    sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps))
+    if out.particles_text_every_steps:
+        sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
+
+    servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
+    servo_mesh = next((m for m in meshes if servo is not None and m.name == servo.mesh), None)
+    windows = physics.stage_windows(scene, dt)
+    for w in windows:
+        target = physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
+        sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target,
+                               servo=servo_id))
+    stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
+    step = windows[-1]["last_step"]
+
+    lo, hi = scene.domain.lo_m, scene.domain.hi_m
+    text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
+                  scene_id=Word(scene_id), hard_particles=max(part.youngs_modulus_pa, wall.youngs_modulus_pa)
+                  > HARD_PARTICLES_ABOVE_PA, domain=[v for pair in zip(lo, hi) for v in pair],
+                  n_types=nt, skin=physics.neighbor_skin(scene), sections=[Section(s) for s in sections])
+    manifest = dict(engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
+                    averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
+                    stages=stage_manifest)
+    if out.particles_text_every_steps:
+        manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
+    files = {"in.deck": text}
+    files.update({f"meshes/{m.name}.stl": m.stl for m in meshes})
+    return Deck(engine=ENGINE, main="in.deck", files=files, manifest=manifest)
+
+
+def _insertion(env, scene: Scene, density: float) -> str:
+    ins = scene.insertion
+    if ins.particles is not None:
+        placed = [dict(position=list(p.position_m), diameter=p.diameter_m, velocity=list(p.velocity_m_s),
+                       spin=list(p.angular_velocity_rad_s)) for p in ins.particles]
+        return render(env, "placed.j2", particles=placed, density=density)
+    seeds = _primes_from(ins.seed, len(scene.particles.diameters_m) + 2)
+    templates = [dict(id=Word(f"pts{k + 1}"), seed=seeds[k + 2], radius=d / 2)
+                 for k, d in enumerate(scene.particles.diameters_m)]
+    weights = []
+    for t, f in zip(templates, scene.particles.mass_fractions):
+        weights += [t["id"], f]
+    box_lo, box_hi = physics.insertion_box(scene)
+    box = [v for pair in zip(box_lo, box_hi) for v in pair]
+    amount_key, amount = (("volumefraction_region", ins.volume_fraction) if ins.volume_fraction is not None
+                          else ("particles_in_region", ins.count))
+    return render(env, "insertion.j2", templates=templates, density=density, dist_seed=seeds[0],
+                  ins_seed=seeds[1], weights=weights, box=box, amount_key=Word(amount_key), amount=amount)
+
+
+
+def required_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
+    return scene_capabilities(scene, meshes)
+
+
+def ensure_supported(scene: Scene, meshes: list[WallMesh]) -> None:
+    missing = required_capabilities(scene, meshes) - CAPABILITIES
+    if missing:
+        raise UnsupportedFeature(f"LIGGGHTS backend cannot do: {', '.join(sorted(missing))}")

@@ -1,0 +1,109 @@
+"""The only module that starts engine processes.
+
+`write_run_dir` lays a prepared deck out atomically (built in a temporary sibling, then renamed);
+`LiggghtsRunner.run` executes it in place (cwd = run dir), shows live progress on a terminal, enforces
+a timeout, diagnoses failures from the log, and always leaves `result.json` saying what happened.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from demdeck.engines.prepare import Prepared
+from demdeck.errors import EngineNotFound
+from demdeck.run.process import _tail, begin, diagnose, finish, stream
+from demdeck.run.rundir import SCREEN, RunResult
+from demdeck.run.salvage import FORCED_RESTART, _after_run, disk_verdict
+
+LOG = "log.liggghts"
+_BANNER = re.compile(r"LIGGGHTS \(Version ([^,)]+)")
+
+
+# ---------------------------------------------------------------- LIGGGHTS
+def liggghts_binary() -> str:
+    exe = shutil.which("liggghts") or ("/usr/bin/liggghts" if Path("/usr/bin/liggghts").exists() else None)
+    if exe is None:
+        raise EngineNotFound("LIGGGHTS is not installed: run `apt-get install liggghts` (Debian), "
+                             "or `make setup`, which does it for you")
+    return exe
+
+
+def openmpi_launcher() -> str:
+    """The OpenMPI mpirun that Debian's liggghts is linked against (not the venv's mpich one)."""
+    for cand in ("/usr/bin/mpirun.openmpi", "/usr/bin/orterun", "/usr/bin/mpirun"):
+        if Path(cand).exists():
+            return cand
+    raise EngineNotFound("mpirun (OpenMPI) is not installed: run `apt-get install openmpi-bin`")
+
+
+def liggghts_env() -> dict[str, str]:
+    """The environment LIGGGHTS runs in. Debian's LIGGGHTS is an OpenMPI program: at start-up PMIx
+    tries munge authentication first when a munge socket exists, and a stale socket (munged stopped,
+    as Slurm set-ups leave it) costs 2.2 s of retries per start (measured with strace: `liggghts -h`
+    2.6 s, 0.4 s with native authentication). One machine, one user: native is what is needed.
+    A value the user set is kept."""
+    env = dict(os.environ)
+    env.setdefault("PMIX_MCA_psec", "native")
+    return env
+
+
+def liggghts_version() -> str | None:
+    try:
+        with tempfile.TemporaryDirectory() as scratch:  # `liggghts -h` still writes a log.liggghts
+            out = subprocess.run([liggghts_binary(), "-h"], capture_output=True, timeout=30,
+                                 stdin=subprocess.DEVNULL, cwd=scratch, env=liggghts_env())
+    except (EngineNotFound, OSError, subprocess.TimeoutExpired):
+        return None
+    m = _BANNER.search(out.stdout.decode("utf-8", errors="replace"))
+    return m.group(1).strip() if m else None
+
+
+class LiggghtsRunner:
+    engine = "liggghts"
+
+    def command(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> list[str]:
+        exe = liggghts_binary()
+        cmd = [exe, "-in", "in.deck", "-log", LOG]
+        for name, n in zip(("px", "py", "pz"), grid):
+            cmd += ["-var", name, str(n)]
+        if np > 1:
+            launcher = [openmpi_launcher(), "-np", str(np)]
+            if hasattr(os, "geteuid") and os.geteuid() == 0:
+                launcher.insert(1, "--allow-run-as-root")
+            if np > (os.cpu_count() or 1):
+                launcher.insert(1, "--oversubscribe")
+            cmd = launcher + cmd
+        # line-buffered stdout: live progress, and the last lines survive an MPI abort
+        stdbuf = shutil.which("stdbuf")
+        return ([stdbuf, "-oL"] if stdbuf else []) + cmd
+
+    def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
+            progress: bool | None = None) -> RunResult:
+        run_dir = Path(run_dir)
+        manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
+        forced_before = set(run_dir.glob(FORCED_RESTART))
+        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS", env=liggghts_env())
+        rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
+                                                        run.write_error, run.wall_s)
+        text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")
+        version = m.group(1).strip() if (m := _BANNER.search(text)) else None  # the run's own banner
+        if status == "completed":
+            found = diagnose(text)
+            if rc != 0 or found:
+                status = "failed"
+                reason = found or f"LIGGGHTS exited with code {rc}"
+        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, total, forced_before)
+        status, reason = disk_verdict(run_dir, status, reason, write_error, run.low_space)
+        res = RunResult(status=status, engine=self.engine, engine_version=version, scene_id=prepared.scene_id,
+                        wall_s=round(wall, 3), steps_completed=prog.step, total_steps=total, np=np,
+                        particles=atoms, command=cmd, reason=reason, log_tail=_tail(run_dir / SCREEN) if status != "completed" else [])
+        res.leftovers = leftovers
+        return finish(res, run_dir, manifest, wall)
+
+
+Runner = LiggghtsRunner

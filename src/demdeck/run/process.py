@@ -1,0 +1,199 @@
+"""The one process loop both engines' runners share: start, stream the output, follow progress,
+time out, diagnose, and finish (result.json, cost record).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from demdeck import cost
+from demdeck.engines.prepare import Prepared
+from demdeck.errors import DemError, EngineNotFound
+from demdeck.run.rundir import SCREEN, RunResult, loading_axis, processor_grid
+from demdeck.run.salvage import LOW_SPACE_BYTES, _free_bytes, _release, _reserve_space, salvage
+
+_THERMO = re.compile(rb"^\s*(\d+)\s+(\d+)\s")  # thermo rows: step atoms ...
+
+
+def _tail(path: Path, n: int = 20) -> list[str]:
+    if not path.exists():
+        return []
+    lines = path.read_bytes().decode("utf-8", errors="replace").splitlines()
+    return lines[-n:]
+
+
+#: what a full disk or a file-size limit prints (libc, VTK's writers, LIGGGHTS/LAMMPS, the shell)
+_DISK_FULL = re.compile(r"No space left on device|ENOSPC|Disk quota exceeded|EDQUOT|File size limit exceeded|"
+                        r"EFBIG|File too large|Ran out of disk space", re.IGNORECASE)
+
+
+def diagnose(text: str) -> str | None:
+    """The first reason in engine output that a run did not finish cleanly."""
+    for line in text.splitlines():
+        if _DISK_FULL.search(line):
+            return f"the disk filled up or a file reached its size limit: {line.strip()}"
+    for line in text.splitlines():
+        s = line.strip()
+        if s.startswith("ERROR"):
+            return s
+        if "Lost atoms" in s:
+            return f"atoms were lost: {s}"
+        if "Segmentation fault" in s or "signal 11" in s:
+            return f"the engine crashed: {s}"
+    for line in text.splitlines():
+        if _THERMO.match(line.encode()) and re.search(r"\b(nan|inf)\b", line, re.IGNORECASE):
+            return f"a thermo value became NaN or infinite (numerical blow-up): {line.strip()}"
+    for line in text.splitlines():
+        if "PMIX ERROR" in line or "ORTE_ERROR" in line:  # e.g. under a small `ulimit -f`
+            return f"the MPI runtime failed to start: {line.strip()}"
+    return None
+
+
+class _Progress:
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.step, self.t0 = max(total, 1), enabled, 0, time.monotonic()
+        self._last = 0.0
+
+    def update(self, step: int) -> None:
+        self.step = max(self.step, step)
+        now = time.monotonic()
+        if self.enabled and now - self._last > 0.2:
+            self._last = now
+            frac = min(self.step / self.total, 1.0)
+            el = now - self.t0
+            eta = f", {el / frac - el:.0f} s left" if frac > 0.02 else ""
+            sys.stderr.write(f"\r  step {self.step:>{len(str(self.total))}}/{self.total} "
+                             f"({100 * frac:5.1f} %) {el:.0f} s{eta}   ")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | None):
+    """What both runners do first: the manifest, the step total, the command with its processor grid,
+    and the progress line (on when stderr is a terminal, unless told)."""
+    manifest = json.loads((run_dir / "outputs.json").read_text())
+    total = int(manifest.get("total_steps", 0))
+    grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
+    prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
+    return manifest, total, runner.command(run_dir, np, grid), prog
+
+
+def finish(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> RunResult:
+    """What both runners do last: set aside cut outputs of an unfinished run, write result.json, record
+    the cost of a completed one, and pass a Ctrl-C on."""
+    if res.status != "completed":
+        res.salvaged = salvage(run_dir, manifest)  # a cut last row or dump is set aside, the rest is kept
+    res.write(run_dir)
+    if res.status == "completed":
+        record_cost(res, run_dir, manifest, wall)
+    if res.status == "interrupted":
+        raise KeyboardInterrupt
+    return res
+
+
+def record_cost(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> None:
+    """Store what a completed run cost, phase by phase (cost.py), from its thermo `cpu` column and
+    the servo wall's averaged stress; a run whose log or averages cannot be read is not recorded."""
+    from demdeck.parsers.log import read_thermo
+    from demdeck.tables import find_log, servo_stress
+
+    log = find_log(run_dir)
+    try:
+        thermo = read_thermo(log) if log is not None else None
+        stress = servo_stress(run_dir)
+    except (DemError, OSError, ValueError, KeyError):
+        return
+    if thermo is None or "cpu" not in thermo.columns:
+        return
+    targets = [s["target_stress_pa"] for s in manifest.get("stages", []) if s.get("target_stress_pa")]
+    threshold = cost.LOADED_FRACTION * min(targets) if targets and stress else None
+    cost.record_run(res.engine, wall, res.particles, cost.measure_phases(thermo, stress, threshold),
+                           res.np)
+
+
+@dataclass
+class Streamed:
+    """How an engine process ended, as `stream` saw it."""
+
+    rc: int
+    status: str                 # "completed" (the process ended by itself) | "timeout" | "interrupted"
+    reason: str | None
+    atoms: int                  # from the last thermo row
+    write_error: OSError | None  # the screen file could not be written (a full disk)
+    wall_s: float
+    low_space: bool             # the disk was (nearly) full when the engine ended
+
+
+def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | None, *, what: str,
+           env: dict | None = None) -> Streamed:
+    """Run `cmd` in `run_dir` in its own session, copy its output to screen.txt while following the
+    thermo rows for progress, kill its process group at the timeout or on Ctrl-C. A reserve file holds
+    some disk space while the engine runs, freed after it, so that a disk the engine filled still has
+    room for result.json and the tables."""
+    t0 = time.monotonic()
+    status, reason, atoms, write_error = "completed", None, 0, None
+    reserve = _reserve_space(run_dir)
+    screen = open(run_dir / SCREEN, "wb")
+    try:
+        proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+    except OSError as exc:
+        screen.close()
+        _release(reserve)
+        raise EngineNotFound(f"cannot start {what} ({exc})") from None
+    timer = None
+    timed_out = threading.Event()
+    if timeout_s:
+        def _kill():
+            timed_out.set()
+            _killpg(proc)
+        timer = threading.Timer(timeout_s, _kill)
+        timer.start()
+    try:
+        for line in proc.stdout:
+            if write_error is None:
+                try:
+                    screen.write(line)
+                except OSError as exc:  # disk full: keep draining the engine, say why at the end
+                    write_error = exc
+            m = _THERMO.match(line)
+            if m:
+                prog.update(int(m.group(1)))
+                atoms = int(m.group(2))
+        rc = proc.wait()
+    except KeyboardInterrupt:
+        _killpg(proc)
+        proc.wait()
+        rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
+    finally:
+        if timer:
+            timer.cancel()
+        try:
+            screen.close()
+        except OSError as exc:
+            write_error = write_error or exc
+        prog.close()
+        low_space = _free_bytes(run_dir) < LOW_SPACE_BYTES  # measured with the reserve still held
+        _release(reserve)
+    if timed_out.is_set():
+        status, reason = "timeout", f"stopped after the timeout of {timeout_s:g} s"
+    return Streamed(rc, status, reason, atoms, write_error, time.monotonic() - t0, low_space)
+
+
+def _killpg(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass

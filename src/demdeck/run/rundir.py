@@ -1,0 +1,134 @@
+"""The run directory: laid out atomically, its result.json, the processor grid of a run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from demdeck import __version__
+from demdeck.engines.prepare import Prepared
+from demdeck.errors import DemError, EngineFailed
+from demdeck.fsutil import write_json_atomic
+from demdeck.scene.model import AXES
+
+RESULT = "result.json"
+SCREEN = "screen.txt"
+
+
+def write_run_dir(prepared: Prepared, out: Path, *, overwrite: bool = False) -> Path:
+    """Deck, meshes, scene.json and outputs.json into `out`, all or nothing."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise DemError(f"--out {out} already holds files; choose a new directory or pass --overwrite")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp-"))
+    try:
+        prepared.deck.write(tmp)
+        (tmp / "post").mkdir(exist_ok=True)
+        scene = prepared.scene.model_dump(mode="json")
+        write_json_atomic(tmp / "scene.json", {"scene_id": prepared.scene_id, "engine": prepared.engine,
+                                               "demdeck": __version__, "scene": scene,
+                                               "estimate": prepared.estimate.as_dict()})
+        write_json_atomic(tmp / "outputs.json", prepared.deck.manifest)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+# ---------------------------------------------------------------- processor grid
+def processor_grid(ranks: int, size_m: tuple[float, float, float], keep_whole: str | None) -> tuple[int, int, int]:
+    """Split `ranks` across the axes that stay filled: never along `keep_whole` (the loading axis,
+    along which the pack compacts and leaves ranks empty), and along the longest remaining axes."""
+    best = None
+    for px in range(1, ranks + 1):
+        for py in range(1, ranks + 1):
+            if ranks % (px * py):
+                continue
+            pz = ranks // (px * py)
+            grid = (px, py, pz)
+            if keep_whole is not None and grid[AXES.index(keep_whole)] != 1 and ranks > 1:
+                continue
+            sub = [s / n for s, n in zip(size_m, grid)]
+            surface = sub[0] * sub[1] + sub[1] * sub[2] + sub[0] * sub[2]
+            if best is None or surface < best[0] - 1e-30:
+                best = (surface, grid)
+    if best is None:  # only a 1-D split along keep_whole is possible (ranks prime > axes): allow it
+        return processor_grid(ranks, size_m, None)
+    return best[1]
+
+
+def loading_axis(prepared: Prepared) -> str | None:
+    scene = prepared.scene
+    if scene.walls.servo is not None:
+        return next(m.axis for m in scene.walls.meshes if m.name == scene.walls.servo.mesh)
+    g = scene.gravity_m_s2
+    return AXES[max(range(3), key=lambda i: abs(g[i]))] if any(g) else None
+
+
+# ---------------------------------------------------------------- result
+@dataclass
+class RunResult:
+    status: str                       # "completed" | "failed" | "timeout" | "interrupted"
+    engine: str
+    engine_version: str | None
+    scene_id: str
+    wall_s: float
+    steps_completed: int
+    total_steps: int
+    np: int
+    particles: int
+    command: list[str]
+    reason: str | None = None
+    log_tail: list[str] = field(default_factory=list)
+    demdeck: str = __version__
+    #: engine leftovers handled after the run (LIGGGHTS' restart_forced_*.data: removed, listed here)
+    leftovers: list[dict] = field(default_factory=list)
+    #: damaged last dumps of a run that did not complete, set aside so the tables keep what is intact
+    salvaged: list[dict] = field(default_factory=list)
+
+    def write(self, run_dir: Path) -> None:
+        # "complete": the one flag a reader needs (partial tables of a failed run say complete: false)
+        write_json_atomic(run_dir / RESULT, asdict(self) | {"complete": self.status == "completed"})
+
+
+def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
+    """Note in result.json what the stress tables hold: `tables.complete` is true only for a completed
+    run whose table reaches the last output step the deck asks for (a well-formed but cut averages file
+    cannot say so itself). Returns the note."""
+    run_dir = Path(run_dir)
+    try:
+        result = json.loads((run_dir / RESULT).read_text())
+        manifest = json.loads((run_dir / "outputs.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    every = int(manifest.get("output_every") or 0)
+    total = int(manifest.get("total_steps") or 0)
+    expected = total // every * every if every else total
+    rows = 0 if table is None else len(table)
+    last = None if table is None or not rows else int(table["step"].max())
+    note = {"written": table is not None, "rows": rows, "last_step": last, "expected_last_step": expected,
+            "complete": bool(result.get("status") == "completed" and table is not None and last is not None
+                             and last >= expected),
+            "error": error}
+    result["tables"] = note
+    try:
+        write_json_atomic(run_dir / RESULT, result)
+    except OSError:  # a full disk: result.json keeps what the runner wrote
+        pass
+    return note
+
+
+def raise_for(result: RunResult) -> None:
+    if result.status != "completed":
+        tail = "\n".join(result.log_tail[-8:])
+        raise EngineFailed(f"{result.engine} run {result.status}: {result.reason}" + (f"\n{tail}" if tail else ""))

@@ -1,0 +1,154 @@
+"""Reading a scene file: TOML, `--set` overrides, positions files, one-sentence errors.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import tomllib
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from demdeck.errors import SceneError
+from demdeck.fsutil import data_dir
+from demdeck.scene.model import POSITION_COLUMNS, MeshSpec, Scene
+from demdeck.scene.overrides import apply_override, parse_override
+
+
+# ---------------------------------------------------------------- loading
+class LoadedScene(BaseModel):
+    """A validated scene and the directory its relative paths (mesh files) are read from."""
+
+    model_config = ConfigDict(frozen=True, arbitrary_types_allowed=True)
+    scene: Scene
+    base_dir: Path
+
+    def mesh_path(self, mesh: MeshSpec) -> Path | None:
+        if mesh.file is None:
+            return None
+        path = self.base_dir / mesh.file
+        check_file_path(f"walls.meshes '{mesh.name}'.file", path, self.base_dir, self.scene.allow_external_files)
+        return path
+
+
+def scene_from_dict(data: dict) -> Scene:
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as exc:
+        raise SceneError(_one_sentence(exc)) from None
+
+
+def read_toml(path: Path, what: str = "scene file", error: type[Exception] = SceneError) -> tuple[dict, str]:
+    """A TOML file's data and text; `error(one sentence)` if it is missing, not UTF-8 or not TOML."""
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except (UnicodeDecodeError, IsADirectoryError, PermissionError) as exc:
+        raise error(f"{what} {path} cannot be read as UTF-8 text ({exc.__class__.__name__})") from None
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{what} {path} is not valid TOML: {exc}") from None
+
+
+def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
+    path = Path(path)
+    data, _ = read_toml(path)
+    for ov in overrides:
+        apply_override(data, *parse_override(ov))
+    base_dir = path.resolve().parent
+    _expand_positions_file(data, base_dir)
+    scene = scene_from_dict(data)
+    loaded = LoadedScene(scene=scene, base_dir=base_dir)
+    for m in scene.walls.meshes:
+        mp = loaded.mesh_path(m)  # SceneError if it leaves the scene's tree and the project (check_file_path)
+        if mp is not None and not mp.is_file():
+            raise SceneError(f"walls.meshes '{m.name}'.file: {mp} does not exist")
+    return loaded
+
+
+def project_dirs() -> tuple[Path, ...]:
+    """Where scene files may also take files from: the meshes shipped with demdeck and, when demdeck
+    runs from its source checkout, that checkout (studies/, meshes/)."""
+    meshes = data_dir("meshes").resolve()
+    checkout = meshes.parent
+    return (checkout,) if (checkout / "pyproject.toml").is_file() else (meshes,)
+
+
+def check_file_path(field: str, path: Path, base_dir: Path, allow_external: bool) -> None:
+    """A file a scene names must lie (after resolving `..` and symbolic links) in the scene file's folder
+    tree or in the project, unless the scene says `allow_external_files = true`."""
+    if allow_external:
+        return
+    real = Path(path).resolve()
+    for root in (Path(base_dir).resolve(), *project_dirs()):
+        if real == root or root in real.parents:
+            return
+    raise SceneError(f"{field}: {str(path)!r} lies outside the scene's folder {str(base_dir)!r} and the "
+                     f"project; set allow_external_files = true in the scene to read it")
+
+
+def _expand_positions_file(data: dict, base_dir: Path) -> None:
+    """Replace insertion.positions_file by the particles it lists (so the scene id covers them)."""
+    ins = data.get("insertion")
+    if not isinstance(ins, dict) or "positions_file" not in ins:
+        return
+    name = ins.pop("positions_file")
+    if not isinstance(name, str):
+        raise SceneError("scene field 'insertion.positions_file' must be a path string")
+    if "particles" in ins:
+        raise SceneError("insertion takes particles or positions_file, not both")
+    import pandas as pd
+
+    file = base_dir / name
+    check_file_path("insertion.positions_file", file, base_dir, data.get("allow_external_files") is True)
+    try:
+        df = pd.read_csv(file)
+    except FileNotFoundError:
+        raise SceneError(f"insertion.positions_file: {file} does not exist") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise SceneError(f"insertion.positions_file: {file} is not a CSV table ({exc})") from None
+    missing = [c for c in POSITION_COLUMNS if c not in df.columns]
+    if missing:
+        raise SceneError(f"insertion.positions_file: {file} lacks the column(s) {', '.join(missing)}")
+    vel = [c for c in ("vx_m_s", "vy_m_s", "vz_m_s") if c in df.columns]
+    rows = []
+    for r in df.itertuples(index=False):
+        d = r._asdict()
+        p = {"diameter_m": d["diameter_m"], "position_m": [d["x_m"], d["y_m"], d["z_m"]]}
+        if len(vel) == 3:
+            p["velocity_m_s"] = [d[c] for c in vel]
+        rows.append(p)
+    ins["particles"] = rows
+
+
+def _one_sentence(exc: ValidationError) -> str:
+    err = exc.errors(include_url=False)[0]
+    loc = _loc_text(err.get("loc", ()))
+    msg = err.get("msg", "is invalid")
+    msg = re.sub(r"^(Value error|Assertion failed), ", "", msg)
+    kind = err.get("type", "")
+    if kind == "extra_forbidden":
+        return f"scene field '{loc}' is not a known field (check its spelling)"
+    if kind == "missing":
+        return f"scene field '{loc}' is required but missing"
+    if kind == "literal_error":
+        return f"scene field '{loc}': {msg} (got {err.get('input')!r})"
+    if msg.startswith(("particles.", "domain.", "walls", "stage", "stages", "timestep", "insertion")):
+        return msg
+    prefix = f"scene field '{loc}'" if loc else "scene"
+    return f"{prefix} {msg}" if msg.startswith("must") else f"{prefix}: {msg}"
+
+
+def _loc_text(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif str(part).startswith(("function-after", "constrained", "union[")) or part in (
+                "float", "int", "str", "tuple", "list"):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out

@@ -1,0 +1,386 @@
+"""Typed, frozen scene models in physics names and SI units, loaded from TOML.
+
+Every value that can reach a deck is typed here: numbers are finite floats or ints with an allowed
+range, names are short identifiers, and file paths are checked for existence and safe characters.
+Errors name the field path and the allowed range, in one sentence (`SceneError`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool, model_validator
+
+PSI_PA = 6894.757293168  # 1 psi in Pa (exact definition via lbf and inch)
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,31}\Z")  # \Z: "$" would let a trailing newline through
+
+
+# ---------------------------------------------------------------- bounded scalar types
+def _bounded(lo: float | None, hi: float | None, unit: str, *, lo_open: bool = False,
+             hi_open: bool = False):
+    def check(v: float) -> float:
+        if isinstance(v, bool) or not math.isfinite(v):
+            raise ValueError(f"must be a finite number{_range_text(lo, hi, unit, lo_open, hi_open)}")
+        bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
+        bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
+        if bad_lo or bad_hi:
+            raise ValueError(f"must be{_range_text(lo, hi, unit, lo_open, hi_open)} (got {v:g})")
+        return float(v) + 0.0  # -0.0 becomes 0.0: one scene, one id, one deck
+
+    return AfterValidator(check)
+
+
+def _range_text(lo, hi, unit, lo_open, hi_open) -> str:
+    u = f" {unit}" if unit else ""
+    if lo is not None and hi is not None:
+        left = "above" if lo_open else "at least"
+        right = "below" if hi_open else "at most"
+        return f" {left} {lo:g} and {right} {hi:g}{u}"
+    if lo is not None:
+        return f" {'above' if lo_open else 'at least'} {lo:g}{u}"
+    if hi is not None:
+        return f" {'below' if hi_open else 'at most'} {hi:g}{u}"
+    return ""
+
+
+def _int_bounded(lo: int, hi: int, what: str = ""):
+    def check(v: int) -> int:
+        if isinstance(v, bool) or not lo <= v <= hi:
+            raise ValueError(f"must be an integer from {lo} to {hi}{what} (got {v})")
+        return v
+
+    return AfterValidator(check)
+
+
+def _name(v: str) -> str:
+    if not NAME_RE.match(v):
+        raise ValueError("must be a name of 1-32 letters, digits or underscores starting with a letter")
+    return v
+
+
+Name = Annotated[str, AfterValidator(_name)]
+Length = Annotated[float, _bounded(-10.0, 10.0, "m")]
+Diameter = Annotated[float, _bounded(1e-6, 0.1, "m")]
+Fraction = Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)]
+Positive = Annotated[float, _bounded(0.0, None, "", lo_open=True)]
+Gain = Annotated[float, _bounded(0.0, 1e6, "")]
+Stress = Annotated[float, _bounded(0.0, 1e10, "Pa", lo_open=True)]
+StressPsi = Annotated[float, _bounded(0.0, 1.5e6, "psi", lo_open=True)]
+Steps = Annotated[int, _int_bounded(1, 10**10, " steps")]
+Seed = Annotated[int, _int_bounded(1, 2**31 - 1)]
+Accel = Annotated[float, _bounded(-1e4, 1e4, "m/s^2")]
+
+
+class Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+AXES = ("x", "y", "z")
+
+
+# ---------------------------------------------------------------- sections
+class MaterialSpec(Model):
+    proppant: Literal["silica_sand", "resin_coated", "ceramic"]
+    #: Young's modulus is divided by this factor (1 = real modulus). A speed/accuracy knob: the
+    #: Rayleigh time, and so the time step, grows as sqrt(softening); overlaps grow as softening^(2/3).
+    softening: Annotated[float, _bounded(1.0, 1e5, "")] = 1.0
+    restitution: Annotated[float, _bounded(0.05, 1.0, "", lo_open=True)] | None = None
+    friction: Annotated[float, _bounded(0.0, 10.0, "")] | None = None
+    density_kg_m3: Annotated[float, _bounded(100.0, 30000.0, "kg/m^3")] | None = None
+    #: custom elastic constants overriding the proppant's (verification materials, e.g. Chung & Ooi
+    #: 2011); absent = the proppant's. Not in the scene id while absent.
+    youngs_modulus_pa: Annotated[float | None, _bounded(1e5, 1e12, "Pa"),
+                                 Field(exclude_if=lambda v: v is None)] = None
+    poissons_ratio: Annotated[float | None, _bounded(0.0, 0.5, ""), Field(exclude_if=lambda v: v is None)] = None
+    #: Young's modulus of the platens and planes (default: platen steel); e.g. 1e6 x the grain's makes a
+    #: rigid plane (Y* = E/(1-nu^2) to 1e-6). Not in the scene id while absent.
+    wall_youngs_modulus_pa: Annotated[float | None, _bounded(1e5, 1e20, "Pa"),
+                                      Field(exclude_if=lambda v: v is None)] = None
+
+
+class ParticlesSpec(Model):
+    diameters_m: list[Diameter]
+    fractions: list[Fraction] | None = None
+
+    @model_validator(mode="after")
+    def _fractions(self):
+        if not 1 <= len(self.diameters_m) <= 16:
+            raise ValueError("particles.diameters_m must list 1 to 16 diameters")
+        fr = self.fractions
+        if fr is None:
+            if len(self.diameters_m) != 1:
+                raise ValueError("particles.fractions must be given (one per diameter) when there "
+                                 "is more than one diameter")
+            return self
+        if len(fr) != len(self.diameters_m):
+            raise ValueError(f"particles.fractions must have one entry per diameter "
+                             f"({len(self.diameters_m)}), got {len(fr)}")
+        if abs(sum(fr) - 1.0) > 1e-6:
+            raise ValueError(f"particles.fractions must sum to 1 (got {sum(fr):.6g})")
+        return self
+
+    @property
+    def mass_fractions(self) -> list[float]:
+        return list(self.fractions) if self.fractions is not None else [1.0]
+
+
+class DomainSpec(Model):
+    lo_m: tuple[Length, Length, Length]
+    hi_m: tuple[Length, Length, Length]
+
+    @model_validator(mode="after")
+    def _order(self):
+        for i, ax in enumerate(AXES):
+            if not self.hi_m[i] > self.lo_m[i]:
+                raise ValueError(f"domain.hi_m[{i}] ({ax}) must be above domain.lo_m[{i}]")
+        return self
+
+    @property
+    def size_m(self) -> tuple[float, float, float]:
+        return tuple(h - lo for lo, h in zip(self.lo_m, self.hi_m))
+
+
+class TimestepSpec(Model):
+    #: dt = rayleigh_fraction * T_R of the smallest particle (the accepted DEM rule of thumb:
+    #: 0.1-0.2 for dense packs; errors measured in ENGINES.md). At most 1: beyond it no run is stable.
+    rayleigh_fraction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
+    dt_s: Annotated[float, _bounded(0.0, 1.0, "s", lo_open=True)] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.rayleigh_fraction is None) == (self.dt_s is None):
+            raise ValueError("timestep needs exactly one of rayleigh_fraction or dt_s")
+        return self
+
+
+class ContactSpec(Model):
+    model: Literal["hertz", "hooke"] = "hertz"
+    tangential: Literal["history", "no_history"] = "history"
+    #: coefficient of rolling friction (constant directional torque model); absent = no rolling friction
+    rolling_friction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
+    #: cohesion energy density of the simplified JKR model; absent = no cohesion
+    cohesion_energy_density_j_m3: Annotated[float, _bounded(0.0, 1e9, "J/m^3", lo_open=True)] | None = None
+    #: impact speed used by the hooke model to derive its stiffness from E (LIGGGHTS convention)
+    characteristic_velocity_m_s: Annotated[float, _bounded(0.0, 1e3, "m/s", lo_open=True)] = 1.0
+
+
+class PlaneSpec(Model):
+    name: Name
+    axis: Literal["x", "y", "z"]
+    position_m: Length
+
+
+class MeshSpec(Model):
+    """A mesh wall: a plate generated to span the domain across `axis` at `position_m`, or a user STL."""
+
+    name: Name
+    axis: Literal["x", "y", "z"] = "z"
+    position_m: Length | None = None
+    #: path of an STL (metres), relative to the scene file; absent = demdeck generates a plate
+    file: str | None = None
+    #: STL length unit to convert from ("m", "mm", "um")
+    file_units: Literal["m", "mm", "um"] = "m"
+    #: cells per side of a generated plate (more cells: a finer stress map in the VTK dumps)
+    cells_per_side: Annotated[int, _int_bounded(1, 64)] = 4
+
+    @model_validator(mode="after")
+    def _where(self):
+        if self.file is None and self.position_m is None:
+            raise ValueError(f"walls.meshes '{self.name}' needs position_m for a generated plate, or a file")
+        return self
+
+
+class ServoSpec(Model):
+    """The one servo-controlled mesh wall. Its load comes from each stage's closure stress."""
+
+    mesh: Name
+    #: the plate moves toward -axis when it loads the pack if direction = -1
+    direction: Literal[-1, 1] = -1
+    vel_max_m_s: Annotated[float, _bounded(0.0, 100.0, "m/s", lo_open=True)]
+    kp: Gain = 1.0
+    ki: Gain = 0.0
+    kd: Gain = 0.0
+
+    @model_validator(mode="after")
+    def _gains(self):
+        if self.kp == self.ki == self.kd == 0.0:
+            raise ValueError("walls.servo gains kp, ki, kd may not all be zero")
+        return self
+
+
+class WallsSpec(Model):
+    planes: list[PlaneSpec] = []
+    #: grain-plane friction of the primitive planes; absent = the proppant's friction. 0 makes smooth
+    #: side walls, so side friction does not carry part of the load (the Janssen effect)
+    plane_friction: Annotated[float, _bounded(0.0, 10.0, "")] | None = None
+    meshes: list[MeshSpec] = []
+    servo: ServoSpec | None = None
+
+
+Speed = Annotated[float, _bounded(-1e3, 1e3, "m/s")]
+Spin = Annotated[float, _bounded(-1e7, 1e7, "rad/s")]
+
+
+class PlacedParticle(Model):
+    """One particle placed explicitly (verification cases, or a start shared by both engines)."""
+
+    #: up to 0.25 m: Chung & Ooi's (2011) test 2 uses spheres of radius 0.1 m
+    diameter_m: Annotated[float, _bounded(1e-6, 0.25, "m")]
+    position_m: tuple[Length, Length, Length]
+    velocity_m_s: tuple[Speed, Speed, Speed] = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: tuple[Spin, Spin, Spin] = (0.0, 0.0, 0.0)
+
+
+POSITION_COLUMNS = ("diameter_m", "x_m", "y_m", "z_m")
+
+
+class InsertionSpec(Model):
+    """How particles enter: inserted once at random non-overlapping positions (`volume_fraction` or
+    `count`), or placed explicitly (`particles`, or `positions_file`: a CSV with columns
+    diameter_m, x_m, y_m, z_m and optionally vx_m_s, vy_m_s, vz_m_s, written e.g. by `demdeck positions`)."""
+
+    volume_fraction: Annotated[float, _bounded(0.0, 0.5, "", lo_open=True)] | None = None
+    count: Annotated[int, _int_bounded(1, 10**8)] | None = None
+    particles: list[PlacedParticle] | None = None
+    seed: Seed = 32452867
+    #: insertion box; absent = the space between the walls
+    lo_m: tuple[Length, Length, Length] | None = None
+    hi_m: tuple[Length, Length, Length] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("volume_fraction", "count", "particles") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("insertion needs exactly one of volume_fraction, count, particles or positions_file")
+        if (self.lo_m is None) != (self.hi_m is None):
+            raise ValueError("insertion needs both lo_m and hi_m, or neither")
+        if self.particles is not None and not 1 <= len(self.particles) <= 10**6:
+            raise ValueError("insertion.particles must list 1 to 1000000 particles")
+        return self
+
+    @property
+    def placed(self) -> bool:
+        return self.particles is not None
+
+
+class StageSpec(Model):
+    name: Name
+    steps: Steps | None = None
+    duration_s: Annotated[float, _bounded(0.0, 1e4, "s", lo_open=True)] | None = None
+    #: target closure stress on the servo plate during this stage (Pa); absent = servo holds still
+    closure_stress_pa: Stress | None = None
+    closure_stress_psi: StressPsi | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.steps is None) == (self.duration_s is None):
+            raise ValueError(f"stage '{self.name}' needs exactly one of steps or duration_s")
+        if self.closure_stress_pa is not None and self.closure_stress_psi is not None:
+            raise ValueError(f"stage '{self.name}' takes closure_stress_pa or closure_stress_psi, not both")
+        return self
+
+    @property
+    def target_stress_pa(self) -> float | None:
+        if self.closure_stress_psi is not None:
+            return self.closure_stress_psi * PSI_PA
+        return self.closure_stress_pa
+
+
+class OutputsSpec(Model):
+    #: the stress table's resolution: wall forces averaged over every step of each interval
+    every_steps: Annotated[int, _int_bounded(1, 10**9)] = 1000
+    #: per-cell wall stress as VTK (needed for the VTK stress columns); 0 = never
+    mesh_vtk_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: servo wall STL snapshots; 0 = never
+    wall_stl_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: particle VTK snapshots (positions, velocities, radii); 0 = never
+    particles_vtk_every_steps: Annotated[int, _int_bounded(0, 10**9)] = 0
+    #: one text trajectory file post/trajectory.txt (`dump custom`: id x y z vx vy vz fx fy fz omegax
+    #: omegay omegaz radius, full precision) every this many steps; 0 = never (then not in the scene id)
+    particles_text_every_steps: Annotated[int, _int_bounded(0, 10**9), Field(exclude_if=lambda v: v == 0)] = 0
+    #: refuse to run a scene whose dumps are estimated (demdeck.cost) above this many bytes; 0 = no
+    #: limit. Not part of the scene id (it changes no physics).
+    max_output_bytes: Annotated[int, _int_bounded(0, 10**15, " bytes")] = 2_000_000_000
+
+
+#: policy fields that change no physics, so not the scene id either
+NOT_IN_ID = {"allow_external_files": True, "allow_long_run": True, "outputs": {"max_output_bytes": True}}
+
+
+class Scene(Model):
+    name: Name
+    description: Annotated[str, AfterValidator(lambda s: _plain_text(s))] = ""
+    material: MaterialSpec
+    particles: ParticlesSpec
+    domain: DomainSpec
+    timestep: TimestepSpec
+    contact: ContactSpec = ContactSpec()
+    walls: WallsSpec = WallsSpec()
+    insertion: InsertionSpec
+    gravity_m_s2: tuple[Accel, Accel, Accel] = (0.0, 0.0, -9.81)
+    stages: list[StageSpec]
+    outputs: OutputsSpec = OutputsSpec()
+    #: mesh and positions files may lie outside the scene file's folder tree and the project only if
+    #: this is true (a shared scene must not read what it likes). Not part of the scene id.
+    allow_external_files: StrictBool = False
+    #: run a scene whose predicted wall time is above a day (engines.prepare refuses it otherwise,
+    #: naming the estimate; `--allow-long` on the command line). Not part of the scene id.
+    allow_long_run: StrictBool = False
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if not 1 <= len(self.stages) <= 64:
+            raise ValueError("stages must list 1 to 64 stages")
+        _unique("stages", [s.name for s in self.stages])
+        _unique("walls", [w.name for w in self.walls.planes] + [m.name for m in self.walls.meshes])
+        lo, hi = self.domain.lo_m, self.domain.hi_m
+        for p in self.walls.planes:
+            i = AXES.index(p.axis)
+            if not lo[i] <= p.position_m <= hi[i]:
+                raise ValueError(f"walls.planes '{p.name}'.position_m must lie in the domain "
+                                 f"{lo[i]:g} to {hi[i]:g} m along {p.axis}")
+        for m in self.walls.meshes:
+            if m.position_m is not None and m.file is None:
+                i = AXES.index(m.axis)
+                if not lo[i] < m.position_m < hi[i]:
+                    raise ValueError(f"walls.meshes '{m.name}'.position_m must lie strictly inside "
+                                     f"the domain {lo[i]:g} to {hi[i]:g} m along {m.axis}")
+        servo = self.walls.servo
+        loaded = [s.name for s in self.stages if s.target_stress_pa is not None]
+        if servo is not None:
+            if servo.mesh not in [m.name for m in self.walls.meshes]:
+                raise ValueError(f"walls.servo.mesh '{servo.mesh}' must name one of walls.meshes")
+        elif loaded:
+            raise ValueError(f"stage '{loaded[0]}' sets a closure stress but the scene has no walls.servo")
+        dmax = max(self.particles.diameters_m)
+        if min(self.domain.size_m) < dmax:
+            raise ValueError(f"domain must be at least one particle diameter ({dmax:g} m) across")
+        return self
+
+    # -- derived, pure
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json", exclude=NOT_IN_ID), sort_keys=True, separators=(",", ":"))
+
+    def scene_id(self, mesh_checksums: dict[str, str] | None = None) -> str:
+        h = hashlib.sha256(self.canonical_json().encode())
+        for k in sorted(mesh_checksums or {}):
+            h.update(f"{k}={mesh_checksums[k]}".encode())
+        return h.hexdigest()[:16]
+
+
+def _unique(what: str, names: list[str]) -> None:
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise ValueError(f"{what} has the name '{n}' twice; names must be unique")
+        seen.add(n)
+
+
+def _plain_text(s: str) -> str:
+    if len(s) > 500 or any(ord(c) < 32 for c in s):
+        raise ValueError("must be at most 500 characters on one line")
+    return s

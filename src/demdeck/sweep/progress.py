@@ -1,0 +1,118 @@
+"""What a sweep shows while it runs: cases done and the running cases' steps.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from demdeck.sweep.state import CASES_DIR, read_json
+from demdeck.sweep.studyfile import Case
+
+
+# ---------------------------------------------------------------- progress
+def current_step(case_dir: Path, _cache: dict = {}) -> tuple[int | None, int | None]:
+    """(last step written, total steps) of a running case, from its manifest's averages file (both
+    engines write one); None where not known yet."""
+    manifest = _cache.get(case_dir)
+    if manifest is None:
+        manifest = read_json(case_dir / "outputs.json")
+        if not isinstance(manifest, dict):
+            return None, None
+        _cache[case_dir] = manifest
+    total = manifest.get("total_steps")
+    av = (manifest.get("averages") or {}).get("file")
+    if not av:
+        return None, total
+    try:
+        with open(case_dir / av, "rb") as fh:
+            fh.seek(0, os.SEEK_END)
+            size = fh.tell()
+            fh.seek(max(0, size - 1024))
+            lines = fh.read().split(b"\n")
+    except OSError:
+        return None, total
+    for line in reversed(lines[:-1] if len(lines) > 1 else lines):
+        tok = line.split(None, 1)
+        if tok and tok[0].isdigit():
+            return int(tok[0]), total
+    return None, total
+
+
+class Progress:
+    """Cases done of total and the running cases' steps: one refreshed line on a terminal, else a line
+    per finished case and a status line every 30 s."""
+
+    def __init__(self, study_dir: Path, total: int, done_before: int, enabled: bool | None = None,
+                 stream=None):
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if enabled is None else enabled
+        self.study_dir, self.total = study_dir, total
+        self.done, self.failed = done_before, 0
+        self.running: dict[str, str] = {}       # case id -> label
+        self.t0 = time.monotonic()
+        self._last_line = 0.0
+        self._width = 0
+
+    def start(self, case: Case) -> None:
+        self.running[case.case_id] = case.label()
+
+    def finish(self, case: Case, outcome: dict) -> None:
+        self.running.pop(case.case_id, None)
+        ok = outcome.get("state") == "done"
+        self.done += ok
+        self.failed += not ok
+        wall = outcome.get("elapsed_s")
+        msg = (f"[{self.done + self.failed}/{self.total}] {'done  ' if ok else 'FAILED'} {case.case_id} "
+               f"({case.label()})" + (f" in {wall:.1f} s" if isinstance(wall, (int, float)) else ""))
+        if not ok:
+            msg += f": {outcome.get('reason')}"
+        self._print(msg)
+
+    def note(self, msg: str) -> None:
+        self._print(msg)
+
+    def _print(self, msg: str) -> None:
+        if self.tty:
+            self.stream.write("\r" + " " * self._width + "\r")
+        self.stream.write(msg + "\n")
+        self.stream.flush()
+        self._width = 0
+        self.refresh(force=True)
+
+    def line(self) -> str:
+        el = time.monotonic() - self.t0
+        parts = [f"{self.done}/{self.total} done" + (f", {self.failed} failed" if self.failed else "")
+                 + f", {len(self.running)} running, {el:.0f} s"]
+        for cid in self.running:
+            step, total = current_step(self.study_dir / CASES_DIR / cid)
+            short = f"{cid[:8]}-{cid.rsplit('-', 1)[-1][:3]}"
+            if step is not None and total:
+                parts.append(f"{short} {step}/{total} ({100 * step / total:.0f}%)")
+            else:
+                parts.append(f"{short} starting")
+        return " | ".join(parts)
+
+    def refresh(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if self.tty:
+            if not force and now - self._last_line < 0.5:
+                return
+            self._last_line = now
+            cols = shutil.get_terminal_size((120, 20)).columns - 1
+            text = self.line()[:cols]
+            self.stream.write("\r" + text + " " * max(0, self._width - len(text)))
+            self.stream.flush()
+            self._width = len(text)
+        elif self.running and now - self._last_line >= 30.0:
+            self._last_line = now
+            self.stream.write(self.line() + "\n")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self._width:
+            self.stream.write("\r" + " " * self._width + "\r")
+            self.stream.flush()
