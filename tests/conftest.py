@@ -6,12 +6,14 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ROOT / "studies"
+DATA = ROOT / "tests" / "data"
 DEMDECK = [sys.executable, "-m", "demdeck.cli"]
 
 
@@ -32,3 +34,66 @@ def run_cli(*args, cwd=None, check=False, timeout=600):
 
 requires_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
                                        reason="LIGGGHTS is not installed (make setup installs it)")
+
+
+# ---------------------------------------------------------------- study helpers (tests/sweep/ and others)
+SMOKE = STUDIES / "smoke.toml"
+
+
+def write_study(tmp_path: Path, body: str, name: str = "study.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(body)
+    return p
+
+
+#: a study of tiny real runs: the smoke scene with 0.5 mm grains (64 of them, ~1-2 s each)
+TINY = f"""
+name = "tiny"
+base = "{SMOKE}"
+[scene.outputs]
+mesh_vtk_every_steps = 0
+wall_stl_every_steps = 0
+[scene.particles]
+diameters_m = [0.0005]
+"""
+
+
+#: TINY with a short loading stage: about 15k steps, a second or so per case
+SHORT = TINY + """
+[[scene.stages]]
+name = "fill"
+steps = 100
+[[scene.stages]]
+name = "load"
+duration_s = 0.0008
+closure_stress_psi = 2000
+"""
+
+
+# ---------------------------------------------------------------- real sweeps
+def sweep_proc(study: Path, out: Path, *extra) -> subprocess.Popen:
+    return subprocess.Popen([*DEMDECK, "sweep", str(study), "--out", str(out), "--no-progress", *map(str, extra)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+
+def engines_in(path: Path) -> list[int]:
+    """Pids of processes whose working directory lies under `path` (engines run with cwd = run dir)."""
+    pids = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                if Path(os.readlink(f"/proc/{d}/cwd")).is_relative_to(path):
+                    pids.append(int(d))
+            except OSError:
+                continue
+    return pids
+
+
+def wait_for(cond, timeout: float, what: str):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        v = cond()
+        if v:
+            return v
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")

@@ -19,7 +19,7 @@ from demdeck.errors import UnsupportedFeature
 from demdeck.scene.model import Scene
 from demdeck.scene.load import load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 import regen_golden  # noqa: E402
 

@@ -33,7 +33,7 @@ from demdeck.engines.prepare import prepare
 from demdeck.errors import DemError, SceneError
 from demdeck.scene.load import LoadedScene, load_scene, scene_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STUDIES = ROOT / "studies"
 EXAMPLES = int(os.environ.get("DEMDECK_FUZZ_EXAMPLES", "150"))
 SCENES = [p for p in sorted(STUDIES.glob("*.toml")) if "sweep" not in tomllib.loads(p.read_text())]

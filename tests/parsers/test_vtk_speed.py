@@ -20,7 +20,7 @@ from demdeck.parsers import mesh_stress_series, read_particles_series, read_part
 from demdeck.parsers import vtk as vtk_mod
 from demdeck.parsers.vtk import validate_legacy_vtk
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 RUN = DATA / "liggghts_run"
 BIN = DATA / "vtk_binary"
 

@@ -36,7 +36,7 @@ from demdeck.run.salvage import salvage
 from demdeck.scene.load import load_scene
 from demdeck.tables import read_stress_table, stress_table, write_tables
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "studies" / "smoke.toml"
 DATA = ROOT / "tests" / "data"
 DEMDECK = [sys.executable, "-m", "demdeck.cli"]

@@ -14,7 +14,7 @@ import pytest
 from demdeck.sweep.state import case_states
 
 from conftest import ROOT, requires_liggghts, run_cli
-from test_study import SHORT, TINY, wait_for, write_study
+from conftest import SHORT, TINY, wait_for, write_study
 
 pytestmark = [requires_liggghts, pytest.mark.engine]
 SLURM_UP = ROOT / "scripts" / "slurm_up.sh"

@@ -45,7 +45,7 @@ from demdeck.errors import ParseError
 from demdeck.parsers import mesh_stress, read_avetime, read_log, read_particles_vtk, read_stl, vtk_kind
 from demdeck.parsers.vtk import read_mesh_vtk
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 #: examples per hypothesis test (raise it locally with DEMDECK_FUZZ_EXAMPLES=2000)
 EXAMPLES = int(os.environ.get("DEMDECK_FUZZ_EXAMPLES", "150"))
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import time
 from pathlib import Path
 
@@ -16,39 +15,7 @@ from demdeck.sweep.state import CASE_JSON, case_states, read_study_dir
 from demdeck.errors import StudyError
 from demdeck.sweep.studyfile import apply_setting, is_study_file, load_study
 
-from conftest import DEMDECK, STUDIES, requires_liggghts, run_cli
-
-SMOKE = STUDIES / "smoke.toml"
-
-
-def write_study(tmp_path: Path, body: str, name: str = "study.toml") -> Path:
-    p = tmp_path / name
-    p.write_text(body)
-    return p
-
-
-#: a study of tiny real runs: the smoke scene with 0.5 mm grains (64 of them, ~1-2 s each)
-TINY = f"""
-name = "tiny"
-base = "{SMOKE}"
-[scene.outputs]
-mesh_vtk_every_steps = 0
-wall_stl_every_steps = 0
-[scene.particles]
-diameters_m = [0.0005]
-"""
-
-
-#: TINY with a short loading stage: about 15k steps, a second or so per case
-SHORT = TINY + """
-[[scene.stages]]
-name = "fill"
-steps = 100
-[[scene.stages]]
-name = "load"
-duration_s = 0.0008
-closure_stress_psi = 2000
-"""
+from conftest import SHORT, SMOKE, STUDIES, TINY, engines_in, requires_liggghts, run_cli, sweep_proc, wait_for, write_study
 
 
 # ---------------------------------------------------------------- expansion (no engine)
@@ -151,40 +118,11 @@ def test_dry_run_lists_cases(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-# ---------------------------------------------------------------- real sweeps
-def sweep_proc(study: Path, out: Path, *extra) -> subprocess.Popen:
-    return subprocess.Popen([*DEMDECK, "sweep", str(study), "--out", str(out), "--no-progress", *map(str, extra)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-
-
 def _outcomes(out: Path) -> dict[str, dict]:
     res = {}
     for p in (out / "cases").glob(f"*/{CASE_JSON}"):
         res[p.parent.name] = json.loads(p.read_text())
     return res
-
-
-def engines_in(path: Path) -> list[int]:
-    """Pids of processes whose working directory lies under `path` (engines run with cwd = run dir)."""
-    pids = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                if Path(os.readlink(f"/proc/{d}/cwd")).is_relative_to(path):
-                    pids.append(int(d))
-            except OSError:
-                continue
-    return pids
-
-
-def wait_for(cond, timeout: float, what: str):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        v = cond()
-        if v:
-            return v
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 @requires_liggghts

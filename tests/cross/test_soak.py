@@ -23,7 +23,7 @@ import pytest
 
 from demdeck.tables import read_stress_table, stress_table
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SWEEP = ROOT / "studies" / "smoke_sweep.toml"
 DEMDECK = [sys.executable, "-m", "demdeck.cli"]
 

@@ -18,7 +18,7 @@ from demdeck.parsers import (first_nan, group_series, lost_atoms, mesh_stress, m
 from demdeck.parsers.stl import unit_axis
 from demdeck.parsers.vtk import validate_legacy_vtk
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 RUN = DATA / "liggghts_run"
 HAND = DATA / "hand_deck"
 LOGS = DATA / "logs"

@@ -18,7 +18,7 @@ from demdeck.sweep.state import case_states
 from demdeck.sweep.studyfile import load_study
 
 from conftest import requires_liggghts, run_cli
-from test_study import SHORT, TINY, engines_in, sweep_proc, wait_for, write_study
+from conftest import SHORT, TINY, engines_in, sweep_proc, wait_for, write_study
 
 
 def test_default_jobs_follow_cores_and_ranks():

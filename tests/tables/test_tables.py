@@ -16,7 +16,7 @@ from demdeck.parsers import mesh_stress, read_avetime
 from demdeck.tables import (COLUMNS, PLATEAU_SCHEMA, SCHEMA, plateaus, read_stress_table, render_markdown,
                             stress_table, write_tables)
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 RUN = DATA / "liggghts_run"
 HAND = DATA / "hand_deck"
 LMP = DATA / "lammps_run"

@@ -40,7 +40,7 @@ from demdeck.engines.deck import TEMPLATES, Word, Words, environment, render
 from demdeck.errors import DemError, RenderError, SceneError, UnsupportedFeature
 from demdeck.scene.load import LoadedScene, load_scene, scene_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STUDIES = ROOT / "studies"
 EXAMPLES = int(os.environ.get("DEMDECK_HOSTILE_EXAMPLES", "120"))
 
