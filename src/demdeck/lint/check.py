@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from ..errors import ParseError
+from ..parsers.stl import read_mesh_file
+
 import copy
 import math
 import os
@@ -10,7 +13,6 @@ from pathlib import Path
 
 from . import rules
 from .reader import Command, Variables, logical_lines, split_words
-from .stl import StlError, stl_bounds
 from .vocab import Vocabulary, closest, vocabulary
 
 AXES = "xyz"
@@ -24,6 +26,10 @@ NEEDS_BOX = {"fix", "compute", "dump", "group", "pair_coeff", "mass", "velocity"
              "set", "displace_atoms", "delete_atoms", "minimize", "write_data", "write_restart"}
 BEFORE_BOX = {"units": "units", "atom_style": "atom_style", "boundary": "boundary", "dimension": "dimension"}
 WALL_PRIMITIVES = {"xplane": 1, "yplane": 1, "zplane": 1, "xcylinder": 3, "ycylinder": 3, "zcylinder": 3}
+#: LIGGGHTS commands the LAMMPS module answers "Unknown command" to, and what LAMMPS writes instead
+LIGGGHTS_ONLY = {"communicate": "comm_modify vel yes", "hard_particles": "delete the line (LAMMPS has no such limit)",
+                 "soft_particles": "delete the line", "modify_timing": "delete the line",
+                 "run_time": "run N (with a time limit: timer timeout)"}
 #: LIGGGHTS' default volume_limit of a particle template, SI (fix_template_sphere.cpp: 'Volume expectancy
 #: too small'; measured with 3.8: radius 6.1e-5 m fails, 6.4e-5 m works)
 TEMPLATE_VOLUME_LIMIT = 1e-12
@@ -231,6 +237,10 @@ class Linter:
                        " ".join(missing))
             cmd.words = missing
             return cmd
+        if self.engine == "lammps" and cmd.name in LIGGGHTS_ONLY:
+            self.error(cmd, f"'{cmd.name}' is a LIGGGHTS command; LAMMPS has none of that name",
+                       LIGGGHTS_ONLY[cmd.name])
+            return None
         near = closest(cmd.name, self.vocab.commands)
         hint = f" (did you mean '{near}'?)" if near else ""
         self.error(cmd, f"unknown command '{cmd.name}'{hint}; {self.vocab.source} stops here",
@@ -493,6 +503,8 @@ class Linter:
         if not cmd.args:
             return self.need(cmd, "a number of steps", "run 1000")
         n = self.num(cmd, cmd.args[0], "the number of steps", integer=True)
+        if n is None or n > 1:
+            self.check_integration(cmd)
         if not st.checked_physics:
             self.check_before_run(cmd)
             st.checked_physics = True
@@ -848,7 +860,10 @@ class Linter:
                 if vals and vals[0] is not None:
                     if vals[0] <= 0:
                         self.error(cmd, f"{key} must be positive", f"{key} constant VALUE")
-                    data[key] = vals[0] if dist == "constant" else min(v for v in vals if v is not None)
+                    # constant: the value; gaussian/lognormal: the mean (then sigma); uniform: min max
+                    data[key] = min(v for v in vals if v is not None) if dist == "uniform" else vals[0]
+                    if dist != "constant":
+                        data[key + "_distribution"] = dist
                     if dist == "uniform" and len(vals) == 2:
                         data[key + "_max"] = max(vals)
                 k += 2 + nvals
@@ -857,9 +872,6 @@ class Linter:
                 k += 2
             else:
                 near = closest(key, ["atom_type", "density", "radius", "volume_limit"])
-                if near is None and k >= 1:
-                    # words displaced from elsewhere in the line (a slide's reflow moved the end to the front)
-                    pass
                 self.error(cmd, f"particletemplate/sphere: unknown keyword '{key}'" +
                            (f" (did you mean '{near}'?)" if near else ""), f"write {near}" if near else f"delete '{key}'")
                 k += 1
@@ -873,10 +885,6 @@ class Linter:
                             f"template's volume_limit {limit:g}: LIGGGHTS refuses it ('Volume expectancy too small')",
                        f"append 'volume_limit {10 ** math.floor(math.log10(4 / 3 * math.pi * r ** 3) - 2):g}'")
         fix.data = data
-
-    def _displaced_fix(self, cmd: Command) -> Command | None:
-        """`fix A B ID group style ...` where A B belong at the end (a slide moved them): recover."""
-        return None
 
     def fix_particledistribution_discrete(self, cmd, fix):
         a = fix.args
@@ -985,12 +993,12 @@ class Linter:
         radii = [t.data.get("radius_max", t.data.get("radius")) for t in temps if t.data.get("radius")]
         region = self.state.regions.get(reg or "", {})
         if radii and "lo" in region:
-            width = min(h - l for l, h in zip(region["lo"], region["hi"]) if math.isfinite(h - l))
+            width = min((h - l for l, h in zip(region["lo"], region["hi"]) if math.isfinite(h - l)), default=math.inf)
             if 2 * max(radii) >= width:
                 r = max(radii)
                 self.error(cmd, f"region {reg} is {width:.3g} m across at its narrowest but the largest grain of "
                                 f"{dist} is {2 * r:.3g} m across: nothing fits",
-                           f"radii in metres (if {r:g} is in mm write {r / 1000:.3g}; in um {r * 1e-6:.3g}), "
+                           f"radii in metres (if {r:g} is in mm write {r / 1000:.3g}), "
                            f"or a larger region" + self._unit_hint(temps, r / 1000))
         fix.data = {**data, "volumefraction": vf}
 
@@ -1057,7 +1065,7 @@ class Linter:
                            "give the STL's path relative to the deck's folder")
             else:
                 try:
-                    lo, hi = stl_bounds(path)
+                    lo, hi, _ = read_mesh_file(path)
                     s = self.num(cmd, data.get("scale", ["1"])[0], "scale") or 1.0
                     mv = [self.num(cmd, w, "move") or 0.0 for w in data.get("move", ["0", "0", "0"])]
                     lo = [v * s + m for v, m in zip(lo, mv)]
@@ -1065,7 +1073,7 @@ class Linter:
                     data["bounds"] = (lo, hi)
                     if "rotate" not in data:
                         self._inside_box(cmd, f"mesh {fix.id} ({data['file'][0]})", lo, hi)
-                except StlError as exc:
+                except ParseError as exc:
                     self.error(cmd, f"mesh file {data['file'][0]}: {exc}", "give an ASCII or binary STL")
         fix.data = data
 
@@ -1073,7 +1081,7 @@ class Linter:
         box = self.state.box
         if box is None:
             return
-        tol = 1e-9 * max(1.0, *(abs(v) for v in box[0] + box[1] if math.isfinite(v)))
+        tol = 1e-9 * max([1.0, *(abs(v) for v in box[0] + box[1] if math.isfinite(v))])
         for k in range(3):
             blo, bhi = box[0][k], box[1][k]
             if not (math.isfinite(blo) and math.isfinite(bhi)):
@@ -1213,21 +1221,32 @@ class Linter:
             out.append((d[1], d[2], mat["E"], mat["nu"], 0))
         return out
 
+    def check_integration(self, cmd: Command) -> None:
+        """Grains that are inserted (or read) must be integrated by the time a run of more than one step
+        starts (the tutorials insert during a 1-step run and add the nve fix after it)."""
+        st = self.state
+        if st.__dict__.get("integration_reported"):
+            return
+        inserts = [f for _, f in st.history if f.style in INSERT_FIXES]
+        integrated = {f.group for f in st.fixes.values() if f.style in INTEGRATORS or f.style.startswith("multisphere")}
+        if not inserts and not st.atoms_from_data:
+            return
+        if not integrated:
+            grp = inserts[0].group if inserts else "all"
+            self.error(inserts[0] if inserts else cmd,
+                       f"no fix integrates the grains: nothing moves during the run of line {cmd.line} (no "
+                       f"nve/sphere or similar fix before it)", f"fix integr {grp} nve/sphere")
+            st.__dict__["integration_reported"] = True
+        elif "all" not in integrated:
+            for f in inserts:
+                if f.group not in integrated:
+                    self.error(f, f"the group '{f.group}' that fix {f.id} inserts into is not integrated by any nve "
+                                  f"fix", f"fix integr {f.group} nve/sphere")
+                    st.__dict__["integration_reported"] = True
+
     def check_before_run(self, cmd: Command) -> None:
         st = self.state
         inserts = [f for f in st.fixes.values() if f.style in INSERT_FIXES]
-        integrated = {f.group for f in st.fixes.values() if f.style in INTEGRATORS}
-        movers = inserts or ([] if not st.atoms_from_data else [None])
-        if movers and not integrated and not any(f.style.startswith("multisphere") for f in st.fixes.values()):
-            grp = inserts[0].group if inserts else "all"
-            self.error(inserts[0] if inserts else cmd,
-                       f"no fix integrates the grains: nothing moves (no nve/sphere or similar fix before the first "
-                       f"run, line {cmd.line})", f"fix integr {grp} nve/sphere")
-        elif inserts and integrated and "all" not in integrated:
-            for f in inserts:
-                if f.group not in integrated:
-                    self.error(Command(f.file, f.line, []), f"the group '{f.group}' that fix {f.id} inserts into is "
-                                                            f"not integrated by any nve fix", f"fix integr {f.group} nve/sphere")
         if self.engine == "liggghts" and not st.pair:
             self.error(cmd, "no pair_style before the first run", "pair_style gran model hertz tangential history")
         if self.engine == "liggghts":
@@ -1256,7 +1275,7 @@ class Linter:
             except (TypeError, ValueError):
                 pass
         if st.gravity and st.box is not None:
-            h = max((hi - lo) for lo, hi in zip(*st.box) if math.isfinite(hi - lo)) if st.box else 0
+            h = max(((hi - lo) for lo, hi in zip(*st.box) if math.isfinite(hi - lo)), default=0.0)
             speeds.append(math.sqrt(2 * st.gravity * h))
         for f in inserts:
             vel = f.data.get("vel", [])

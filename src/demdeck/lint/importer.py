@@ -10,7 +10,7 @@ from pathlib import Path
 from demdeck.errors import DemError
 
 from .check import INSERT_FIXES, Linter
-from .stl import stl_area, stl_bounds
+from ..parsers.stl import read_mesh_file
 
 IGNORED = {"atom_modify", "boundary", "newton", "communicate", "comm_modify", "hard_particles", "neigh_modify",
            "neighbor", "variable", "group", "compute", "thermo", "thermo_style", "thermo_modify", "print",
@@ -78,7 +78,7 @@ def import_deck(deck: Path, out: Path, engine: str = "liggghts", name: str | Non
     if len(types) > 1:
         refused.append(f"grains of {len(types)} atom types (a scene has one grain material)")
     for t in templates:
-        if "radius_max" in t.data or t.data.get("radius") is None:
+        if "radius_distribution" in t.data or t.data.get("radius") is None:
             refused.append(f"a radius distribution in template {t.id} (line {t.line}; scenes list fixed diameters)")
     inserts = [f for _, f in st.history if f.style in INSERT_FIXES]
     if len(inserts) != 1:
@@ -165,7 +165,7 @@ def import_deck(deck: Path, out: Path, engine: str = "liggghts", name: str | Non
             axis = [float(v) for v in f.data["axis"]]
             target = float(f.data["target_val"][0])
             sign = math.copysign(1.0, target) * math.copysign(1.0, axis[ax] or 1.0)
-            area = stl_area(lint.root / f.data["file"][0]) * float(f.data.get("scale", ["1"])[0]) ** 2
+            area = read_mesh_file(lint.root / f.data["file"][0])[2] * float(f.data.get("scale", ["1"])[0]) ** 2
             servo = {"mesh": _name(f.id, "mesh"), "direction": int(sign), "vel_max_m_s": float(f.data["vel_max"][0]),
                      "kp": float(f.data.get("kp", ["0"])[0]), "ki": float(f.data.get("ki", ["0"])[0]),
                      "kd": float(f.data.get("kd", ["0"])[0]), "_area": area, "_target": abs(target), "_fix": f.id}
@@ -240,7 +240,6 @@ def import_deck(deck: Path, out: Path, engine: str = "liggghts", name: str | Non
     table("contact", contact)
     table("walls", {"plane_friction": plane_friction})
     for p in planes:
-        table("walls.planes", p) if False else None
         lines.append("[[walls.planes]]")
         lines.extend([f'name = "{p["name"]}"', f'axis = "{p["axis"]}"', f"position_m = {_g(p['position_m'])}", ""])
     for m in meshes:

@@ -148,10 +148,8 @@ class Variables:
                      "getenv", "file", "atomfile", "format", "python", "vector", "timer"):
             if style in ("index", "loop", "world", "universe", "uloop") and name in self.table:
                 return None  # LAMMPS: an index-style variable that exists already is not redefined
-            if style == "loop":
-                args = [args[0] if len(args) == 1 else args[0]] if args else []
-                if args and len(words) == 4:
-                    args = ["1"]
+            if style in ("loop", "uloop"):
+                args = ["1"] if len(args) == 1 else args[:1]   # `loop N` starts at 1, `loop N1 N2` at N1
             if style in ("equal", "atom", "vector", "string") and not args:
                 return f"variable {name} {style} needs a value"
             self.table[name] = Variable(name, style, [" ".join(args)] if style in ("equal", "atom", "vector")

@@ -1,6 +1,6 @@
-"""demdeck's stability rules at the level of numbers, shared by the deck linter and (once factored out of
-physics.stability_problems, see the lint report) the scene validator. Closed forms come from
-demdeck.physics; nothing here retypes a formula."""
+"""The deck linter's wording of demdeck's stability rules. The rules themselves are physics.py's
+(`timestep_violations`, `servo_speed_limit`, the closed forms), which the scene validator uses too:
+one implementation; nothing here retypes a formula or a limit."""
 
 from __future__ import annotations
 
@@ -25,37 +25,36 @@ def rayleigh_time(radius: float, density: float, youngs: float, poisson: float) 
 
 
 def hertz_time(diameter: float, density: float, youngs: float, poisson: float, speed: float) -> float:
-    """Hertz contact duration of two equal grains meeting at `speed` (as physics.hertz_time)."""
-    p = physics()
-    m = p.sphere_mass(diameter, density)
-    y = p.effective_modulus(youngs, poisson, youngs, poisson)
-    return p.hertz_impact(m / 2, diameter / 4, y, speed)["contact_time_s"]
+    """Hertz contact duration of two equal grains meeting at `speed` (physics.pair_contact_time)."""
+    return physics().pair_contact_time(diameter, density, youngs, poisson, speed)
 
 
 def timestep_problems(dt: float, t_rayleigh: float, t_hertz: float, speed: float,
                       loads_pack: bool) -> list[tuple[str, str]]:
-    """(what is wrong, what to write instead) for a time step, by physics.stability_problems' rules."""
+    """(what is wrong, what to write instead) for a time step: the rules of physics.timestep_violations,
+    the scene validator's, worded for a deck."""
     p = physics()
     out = []
-    dense = p.DENSE_PACK_MAX_FRACTION
-    if dt > t_rayleigh:
-        out.append((f"timestep {dt:.3g} s is {dt / t_rayleigh:.3g} times the Rayleigh time T_R = {t_rayleigh:.3g} s "
-                    f"of the smallest grain; beyond T_R no run is stable",
-                    f"timestep {0.2 * t_rayleigh:.3g} (0.2 T_R)"))
-    elif loads_pack and dt > dense * t_rayleigh:
-        out.append((f"timestep {dt:.3g} s = {dt / t_rayleigh:.3g} T_R is too long for a loaded, dense pack "
-                    f"(at most {dense:g} T_R = {dense * t_rayleigh:.3g} s)",
-                    f"timestep {0.2 * t_rayleigh:.3g} (0.2 T_R)"))
-    if t_hertz / dt < p.MIN_STEPS_PER_CONTACT:
-        out.append((f"timestep {dt:.3g} s resolves a Hertz contact at {speed:.3g} m/s ({t_hertz:.3g} s) in only "
-                    f"{t_hertz / dt:.2g} steps (at least {p.MIN_STEPS_PER_CONTACT:g})",
-                    f"timestep {t_hertz / 10:.3g} or smaller"))
+    for kind in p.timestep_violations(dt, t_rayleigh, t_hertz, loads_pack):
+        if kind == "rayleigh":
+            out.append((f"timestep {dt:.3g} s is {dt / t_rayleigh:.3g} times the Rayleigh time T_R = "
+                        f"{t_rayleigh:.3g} s of the smallest grain; beyond T_R no run is stable",
+                        f"timestep {0.2 * t_rayleigh:.3g} (0.2 T_R)"))
+        elif kind == "dense_pack":
+            dense = p.DENSE_PACK_MAX_FRACTION
+            out.append((f"timestep {dt:.3g} s = {dt / t_rayleigh:.3g} T_R is too long for a loaded, dense pack "
+                        f"(at most {dense:g} T_R = {dense * t_rayleigh:.3g} s)",
+                        f"timestep {0.2 * t_rayleigh:.3g} (0.2 T_R)"))
+        else:
+            out.append((f"timestep {dt:.3g} s resolves a Hertz contact at {speed:.3g} m/s ({t_hertz:.3g} s) in "
+                        f"only {t_hertz / dt:.2g} steps (at least {p.MIN_STEPS_PER_CONTACT:g})",
+                        f"timestep {t_hertz / 10:.3g} or smaller"))
     return out
 
 
 def servo_problem(vel_max: float, skin: float, dt: float) -> tuple[str, str] | None:
-    """LIGGGHTS' servo rule (mesh module servo): vel_max < skin / (2 dt)."""
-    limit = skin / (2 * dt)
+    """LIGGGHTS' servo rule (physics.servo_speed_limit): vel_max < skin / (2 dt)."""
+    limit = physics().servo_speed_limit(skin, dt)
     if vel_max >= limit:
         return (f"servo vel_max {vel_max:g} m/s must be below skin/(2 dt) = {limit:.3g} m/s, or the wall passes "
                 f"grains between neighbour-list builds", f"vel_max {0.5 * limit:.3g}")
@@ -79,7 +78,7 @@ def fraction_problem(fraction: float) -> tuple[str, str, str] | None:
     if fraction > RANDOM_CLOSE_PACKING:
         return ("error", f"volume fraction {fraction:g} is above random close packing ({RANDOM_CLOSE_PACKING}); "
                          f"no random insertion reaches it and insert/pack stops short",
-                f"volumefraction_region 0.3 (random insertion without overlap jams near 0.38)")
+                "volumefraction_region 0.3 (random insertion without overlap jams near 0.38)")
     if fraction > SCENE_MAX_INSERT_FRACTION:
         return ("warning", f"volume fraction {fraction:g} is above {SCENE_MAX_INSERT_FRACTION} (demdeck scenes' "
                            f"bound): random insertion without overlap jams near 0.38",
