@@ -13,6 +13,7 @@ BENCHES = {
     "engines": "bench.bench_engines",
     "sweep": "bench.bench_sweep",
     "reliability": "bench.reliability",
+    "scale": "bench.bench_scale",
 }
 
 

@@ -58,7 +58,9 @@ diameters_m = [0.0005]
 """
 
 
-#: TINY with a short loading stage: about 15k steps, a second or so per case
+#: TINY with a short stage: about 15k steps, a second or so per case. The servo holds still in it: a
+#: loading stage this short ends before its servo settles, and such a case is `unsettled`, not `done`
+#: (issue 12; tests/analysis/test_response.py tests that)
 SHORT = TINY + """
 [[scene.stages]]
 name = "fill"
@@ -66,7 +68,6 @@ steps = 100
 [[scene.stages]]
 name = "load"
 duration_s = 0.0008
-closure_stress_psi = 2000
 """
 
 

@@ -20,7 +20,7 @@ lowest closure stress), and the startup (wall time less the loop times). `fit()`
 coefficients by non-negative least squares on relative errors (small and large runs weigh alike) over
 the last :data:`KEEP` records. Coefficients the records cannot tell apart fall back: with one particle
 count only, `per_step` is 0 (all of it per particle-step); a phase never measured costs what the other
-does. Before any run the measured LIGGGHTS default of ENGINES.md is used. Records live in
+does. Before any run the measured LIGGGHTS default of docs/engines.md is used. Records live in
 $DEMDECK_HOME/costs.json (default ~/.local/share/demdeck).
 
 
@@ -75,7 +75,7 @@ LOG_FIXED, LOG_PER_ROW = 9000, 110
 LAMMPS_DUMP_HEADER, LAMMPS_DUMP_PER_PARTICLE = 200, 290
 
 #: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
-#: like the CI's (LIGGGHTS 3.8, ENGINES.md: 4.27 M particle-steps/s for a settled 5k bed).
+#: like the CI's (LIGGGHTS 3.8, docs/engines.md: 4.27 M particle-steps/s for a settled 5k bed).
 DEFAULT_COST_PER_PARTICLE_STEP_S = 1.0 / 4.27e6
 KEEP = 50
 #: the servo wall's averaged stress above this fraction of the scene's lowest closure stress is "loaded"
@@ -261,7 +261,7 @@ def estimate(scene: Scene, model=None) -> Estimate:
     """Closed-form numbers of a scene and its predicted wall time on one core, with the cost model
     fitted to this machine's measured runs (calibration.CostModel; its built-in default without one)."""
     if model is None:
-        from demdeck.cost import DEFAULT as model
+        model = DEFAULT
     dt, tr = timestep(scene)
     th, v = hertz_time(scene)
     st = stage_steps(scene, dt)
@@ -370,6 +370,86 @@ def check_output_budget(scene, meshes=None, engine: str = "liggghts") -> OutputB
     return budget
 
 
+# ---------------------------------------------------------------- insertion: requested against inserted
+#: Random sequential addition of equal spheres saturates at a solid fraction of 0.3841 (Torquato, Uche &
+#: Stillinger 2006, Phys. Rev. E 74:061308): no random insertion without overlap reaches more, and
+#: insert/pack's finite tries in a walled box stop below it (ENGINES.md: 0.35 asked gave 85-87 %).
+RSA_SATURATION_FRACTION = 0.3841
+#: width of the volume-fraction buckets the inserted/requested ratio is fitted in
+INSERTION_BUCKET = 0.05
+
+
+def insertion_store_path() -> Path:
+    """Requested and inserted grain counts of measured runs, beside the cost records (costs.json)."""
+    return store_path().with_name("insertions.json")
+
+
+def _insertions() -> dict[str, list[dict]]:
+    try:
+        data = json.loads(insertion_store_path().read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    ok = lambda r: (isinstance(r, dict) and all(isinstance(r.get(k), (int, float)) for k in
+                                                  ("volume_fraction", "requested", "inserted"))
+                    and r["requested"] > 0 and r["inserted"] >= 0 and 0 < r["volume_fraction"] <= 1)
+    return {e: [r for r in recs if ok(r)] for e, recs in data.items() if isinstance(recs, list)}
+
+
+def record_insertion(engine: str, volume_fraction: float, requested: int, inserted: int) -> None:
+    """Store one run's insertion (random insertion by volume fraction only)."""
+    if not (requested > 0 and 0 < volume_fraction <= 1):
+        return
+    recs = _insertions()
+    recs.setdefault(engine, []).append({"volume_fraction": float(volume_fraction), "requested": int(requested),
+                                        "inserted": int(inserted)})
+    recs[engine] = recs[engine][-KEEP:]
+    path = insertion_store_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, recs)
+
+
+def _bucket(fraction: float) -> int:
+    return int(math.floor(fraction / INSERTION_BUCKET + 1e-9))
+
+
+@dataclass(frozen=True)
+class InsertionForecast:
+    requested: int
+    predicted: int             # the count the engine is predicted to reach
+    ratio: float               # fitted inserted/requested in the scene's volume-fraction bucket (1: none)
+    records: int               # measured runs in that bucket
+    reached_fraction: float    # the largest fraction random insertion reached in measured runs (NaN: none)
+
+
+def insertion_forecast(scene: Scene, engine: str = "liggghts") -> InsertionForecast:
+    """The grains random insertion will place: the request (physics.particle_count) times the median
+    inserted/requested ratio of this machine's runs in the same volume-fraction bucket (1 without any)."""
+    n = particle_count(scene)
+    vf = scene.insertion.volume_fraction
+    recs = _insertions().get(engine, [])
+    reached = max((r["volume_fraction"] * r["inserted"] / r["requested"] for r in recs), default=math.nan)
+    if vf is None:
+        return InsertionForecast(n, n, 1.0, 0, reached)
+    same = sorted(r["inserted"] / r["requested"] for r in recs if _bucket(r["volume_fraction"]) == _bucket(vf))
+    ratio = min(1.0, same[len(same) // 2]) if same else 1.0
+    return InsertionForecast(n, int(round(n * ratio)), ratio, len(same), reached)
+
+
+def insertion_problems(scene: Scene, engine: str = "liggghts") -> list[str]:
+    """A random insertion asked for more than random insertion can reach (one sentence each)."""
+    vf = scene.insertion.volume_fraction
+    if vf is None or vf <= RSA_SATURATION_FRACTION:
+        return []
+    f = insertion_forecast(scene, engine)
+    here = (f"; the most it reached in this machine's runs is {f.reached_fraction:.3g}"
+            if math.isfinite(f.reached_fraction) else "")
+    return [f"insertion.volume_fraction {vf:g} is above what random insertion without overlap can reach: "
+            f"at most {RSA_SATURATION_FRACTION:g} (random sequential addition saturates there){here}; ask for "
+            f"less, or place a dense start with insertion.positions_file (demdeck positions)"]
+
+
 # ---------------------------------------------------------------- the guards
 #: cost guard: a scene predicted to run longer than this on 1 core is refused unless allow_long_run
 LONG_RUN_S = 86400.0
@@ -383,4 +463,53 @@ def guard(scene: Scene, est: Estimate, meshes=None, engine: str = "liggghts") ->
                          f"on 1 core ({est.particles} particles x {est.steps} steps = {est.particle_steps:.3g} "
                          f"particle-steps); refused before it starts: set allow_long_run = true in the scene "
                          f"(or pass --allow-long) to run it on purpose")
+    problems = insertion_problems(scene, engine)
+    if problems:
+        raise SceneError(problems[0])
     check_output_budget(scene, meshes, engine)
+
+
+# ---------------------------------------------------------------- scale on paper: many ranks
+#: Peak resident memory of an engine process: a fixed part and bytes per grain, measured on both engines
+#: (bench/bench_scale.py: two sizes of the proppant scene, peak RSS of the engine process, BENCHMARKS.md
+#: "The seed's full scale").
+MEMORY_MODEL = {"liggghts": (4.7e7, 1.3e3), "lammps": (9.3e7, 4.4e2)}
+#: Strong scaling. A rank's share of a step costs its grains n/N plus a halo term proportional to its
+#: subdomain's surface, alpha (n/N)^(2/3); parallel efficiency E(N) = 1 / (1 + alpha (n/N)^(-1/3)).
+#: alpha is fitted to the measured 2-rank speed-up of the jammed proppant pack (1,415 grains):
+#: LIGGGHTS 1.62x, LAMMPS 1.86x (BENCHMARKS.md "Engines").
+HALO_ALPHA = {"liggghts": (2.0 / 1.62 - 1.0) * (1415 / 2) ** (1 / 3),
+              "lammps": (2.0 / 1.86 - 1.0) * (1415 / 2) ** (1 / 3)}
+
+
+@dataclass(frozen=True)
+class Scaled:
+    ranks: int
+    grains: int
+    memory_bytes: float          # all ranks together
+    memory_per_rank_bytes: float
+    efficiency: float            # parallel efficiency of the strong-scaling model
+    core_hours: float
+    wall_s: float                # at `ranks` ranks
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def efficiency(grains: int, ranks: int, engine: str = "liggghts") -> float:
+    """Parallel efficiency of `ranks` ranks on `grains` grains (the model of HALO_ALPHA)."""
+    if ranks <= 1:
+        return 1.0
+    return 1.0 / (1.0 + HALO_ALPHA[engine] * max(grains / ranks, 1.0) ** (-1.0 / 3.0))
+
+
+def at_ranks(est: Estimate, ranks: int, engine: str = "liggghts") -> Scaled:
+    """The estimate of one scene spread over `ranks` ranks: memory (a fixed part per rank and bytes per
+    grain), parallel efficiency, core-hours and wall time (the one-core prediction / (ranks x E))."""
+    if ranks < 1:
+        raise SceneError(f"--ranks must be at least 1 (got {ranks})")
+    fixed, per_grain = MEMORY_MODEL[engine]
+    mem = ranks * fixed + est.particles * per_grain
+    e = efficiency(est.particles, ranks, engine)
+    core_s = est.predicted_wall_s / e
+    return Scaled(ranks, est.particles, mem, mem / ranks, e, core_s / 3600.0, core_s / ranks)

@@ -31,8 +31,22 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
     atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
-def write_json_atomic(path: Path, data) -> None:
-    write_bytes_atomic(path, (json.dumps(data, indent=2, sort_keys=True) + "\n").encode())
+def write_json_atomic(path: Path, data, *, full_disk_fallback: bool = False) -> None:
+    """`data` as JSON, atomically. With `full_disk_fallback`, a disk too full for the temporary copy
+    gets the file rewritten in place instead, but only once the space for the new content is allocated
+    (posix_fallocate), so that a disk too full even for that leaves the old file whole."""
+    raw = (json.dumps(data, indent=2, sort_keys=True) + "\n").encode()
+    try:
+        write_bytes_atomic(path, raw)
+    except OSError:
+        if not full_disk_fallback:
+            raise
+        with open(path, "r+b") as fh:
+            os.posix_fallocate(fh.fileno(), 0, len(raw))
+            fh.write(raw)
+            fh.truncate(len(raw))
+            fh.flush()
+            os.fsync(fh.fileno())
 
 
 def data_dir(name: str) -> Path:

@@ -3,7 +3,7 @@
 Sources: Rayleigh time as in the seed lecture (and EDEM's manual); Hertz impact from Johnson (1985),
 "Contact Mechanics", sec. 11.4, with the 2.8683 constant of the exact integral; the spring-dashpot
 oscillator from the seed's hand calculation; LIGGGHTS' effective moduli from its hertz/history source
-(ENGINES.md).
+(docs/engines.md).
 """
 
 from __future__ import annotations
@@ -142,14 +142,19 @@ def timestep(scene: Scene) -> tuple[float, float]:
     return dt, tr
 
 
+def pair_contact_time(diameter: float, density: float, youngs: float, poisson: float, speed: float) -> float:
+    """Hertz contact duration of two equal grains of `diameter` meeting at relative `speed`."""
+    m = sphere_mass(diameter, density)
+    y = effective_modulus(youngs, poisson, youngs, poisson)
+    return hertz_impact(m / 2, diameter / 4, y, speed)["contact_time_s"]
+
+
 def hertz_time(scene: Scene) -> tuple[float, float]:
     """Hertz contact duration of two of the smallest grains meeting at the characteristic speed."""
     mat = particle_material(scene)
-    d = smallest_diameter(scene)
-    m = sphere_mass(d, mat.density_kg_m3)
-    y = effective_modulus(mat.youngs_modulus_pa, mat.poissons_ratio, mat.youngs_modulus_pa, mat.poissons_ratio)
     v = characteristic_speed(scene)
-    return hertz_impact(m / 2, d / 4, y, v)["contact_time_s"], v
+    return pair_contact_time(smallest_diameter(scene), mat.density_kg_m3, mat.youngs_modulus_pa,
+                             mat.poissons_ratio, v), v
 
 
 def servo_force(scene: Scene, area_m2: float, stress_pa: float | None) -> float | None:
@@ -212,8 +217,8 @@ def neighbor_skin(scene: Scene) -> float:
     return 0.25 * smallest_diameter(scene)
 
 
-#: Fewest time steps per Hertz contact that still integrate a collision (ENGINES.md: 6-10 is the
-#: accepted floor; below about 3 the velocity-Verlet scheme blows up).
+#: Fewest time steps per Hertz contact that still integrate a collision (docs/engines.md: 6-10 is the
+#: accepted floor).
 MIN_STEPS_PER_CONTACT = 6.0
 #: Longest stable step for packs with many lasting contacts (coordination >= 4): EDEM's guidance is
 #: 0.2-0.4 T_R; demdeck's proppant scene blew up at 0.8 T_R (docs/tradeoff.md).
@@ -226,27 +231,223 @@ def _loads_a_pack(scene: Scene) -> bool:
     return loaded and particle_count(scene) > 8
 
 
+# ---------------------------------------------------------------- the stability rules, on numbers
+# One implementation for the scene validator (stability_problems, below) and the deck linter
+# (demdeck.lint.rules): each rule takes plain numbers and says which limit is broken; the callers word it.
+def timestep_violations(dt: float, t_rayleigh: float, t_hertz: float, loads_pack: bool) -> list[str]:
+    """Which time-step rules `dt` breaks: "rayleigh" (dt > T_R: no run is stable), "dense_pack" (dt above
+    DENSE_PACK_MAX_FRACTION T_R for a servo-loaded pack), "contact" (fewer than MIN_STEPS_PER_CONTACT
+    steps per Hertz contact)."""
+    out = []
+    if dt > t_rayleigh:
+        out.append("rayleigh")
+    elif loads_pack and dt > DENSE_PACK_MAX_FRACTION * t_rayleigh:
+        out.append("dense_pack")
+    if t_hertz / dt < MIN_STEPS_PER_CONTACT:
+        out.append("contact")
+    return out
+
+
+def servo_speed_limit(skin: float, dt: float) -> float:
+    """LIGGGHTS' servo rule: vel_max must stay below skin / (2 dt), or the wall passes grains between
+    neighbour-list builds (the engine refuses it)."""
+    return skin / (2.0 * dt)
+
+
 def stability_problems(scene: Scene) -> list[str]:
     """Reasons a scene cannot run stably, found from closed forms before any engine starts."""
     problems = []
     dt, tr = timestep(scene)
-    if dt > tr:
+    th, v = hertz_time(scene)
+    broken = timestep_violations(dt, tr, th, _loads_a_pack(scene))
+    if "rayleigh" in broken:
         problems.append(f"timestep.dt_s ({dt:.3g} s) must be at most the Rayleigh time T_R = {tr:.3g} s "
                         f"of the smallest grain (rayleigh_fraction at most 1); beyond it no run is stable")
-    if dt > DENSE_PACK_MAX_FRACTION * tr and _loads_a_pack(scene):
+    if "dense_pack" in broken:
         problems.append(f"timestep: dt = {dt / tr:.3g} T_R is too long for a loaded, dense pack: allowed at "
                         f"most {DENSE_PACK_MAX_FRACTION:g} T_R (rayleigh_fraction; the proppant scene blew up "
                         f"at 0.8 T_R and was 5 % off at 0.4 T_R, docs/tradeoff.md)")
-    th, v = hertz_time(scene)
-    if th / dt < MIN_STEPS_PER_CONTACT:
+    if "contact" in broken:
         problems.append(f"timestep: dt = {dt:.3g} s resolves a Hertz contact at {v:.3g} m/s "
                         f"({th:.3g} s) in only {th / dt:.1f} steps; allowed: at least "
                         f"{MIN_STEPS_PER_CONTACT:g} (lower rayleigh_fraction to at most "
                         f"{th / MIN_STEPS_PER_CONTACT / tr:.3g})")
     servo = scene.walls.servo
     if servo is not None:
-        limit = neighbor_skin(scene) / (2 * dt)
+        limit = servo_speed_limit(neighbor_skin(scene), dt)
         if servo.vel_max_m_s >= limit:
             problems.append(f"walls.servo.vel_max_m_s ({servo.vel_max_m_s:g}) must be below "
                             f"skin/(2 dt) = {limit:.3g} m/s for this time step")
     return problems
+
+
+_PSI_NAME = None
+
+
+def stage_target_warnings(scene: Scene) -> list[str]:
+    """Stages named for a pressure in psi ("psi2000", "load_2000psi") whose servo target is not that many
+    psi - most often a psi number written into `closure_stress_pa`. Warnings only: the scene stays valid."""
+    import re
+
+    from demdeck.scene.model import PSI_PA
+
+    global _PSI_NAME
+    if _PSI_NAME is None:
+        _PSI_NAME = re.compile(r"(?i)(?:^|[^a-z])psi_?(\d+(?:\.\d+)?)(?![\d.])|(?<![\d.])(\d+(?:\.\d+)?)_?psi(?![a-z])")
+    out = []
+    for st in scene.stages:
+        m = _PSI_NAME.search(st.name)
+        if m is None:
+            continue
+        named = float(m.group(1) or m.group(2))
+        target = st.target_stress_pa
+        if target is None:
+            out.append(f"stage '{st.name}' is named for {named:g} psi but has no closure stress "
+                       f"(closure_stress_psi = {named:g} would set one)")
+        elif abs(target / PSI_PA - named) > 0.005 * max(named, 1e-300):
+            key = "closure_stress_pa" if st.closure_stress_pa is not None else "closure_stress_psi"
+            out.append(f"stage '{st.name}' is named for {named:g} psi but its target is {target:.4g} Pa "
+                       f"= {target / PSI_PA:.4g} psi (from {key}; closure_stress_pa is in Pa, "
+                       f"closure_stress_psi = {named:g} would give {named * PSI_PA:.4g} Pa)")
+    return out
+
+
+# ---------------------------------------------------------------- pack response (closed forms)
+#: 1 darcy in m^2 (API: 9.869233e-13 m^2)
+DARCY_M2 = 9.869233e-13
+#: 1 ft in m
+FOOT_M = 0.3048
+#: Kozeny-Carman constant for packed spheres (Carman 1937: 180 = 36 x 5, Kozeny constant 5)
+KOZENY_CARMAN_CONSTANT = 180.0
+
+
+def kozeny_carman_m2(sauter_diameter_m: float, porosity: float) -> float:
+    """Kozeny-Carman permeability k = d_s^2 n^3 / (180 (1 - n)^2), m^2 (Carman 1937; d_s the Sauter
+    mean diameter, n the porosity). NaN outside 0 < n < 1."""
+    n = porosity
+    if not (0.0 < n < 1.0) or not sauter_diameter_m > 0:
+        return math.nan
+    return sauter_diameter_m ** 2 * n ** 3 / (KOZENY_CARMAN_CONSTANT * (1.0 - n) ** 2)
+
+
+def darcy(permeability_m2: float) -> float:
+    """Permeability in darcy (1 D = 9.869233e-13 m^2)."""
+    return permeability_m2 / DARCY_M2
+
+
+def pack_width_m(areal_concentration_kg_m2: float, grain_density_kg_m3: float, porosity: float) -> float:
+    """Width of a proppant pack holding C kg per m^2 of fracture face: w = C / (rho_s (1 - n))."""
+    if not porosity < 1.0:
+        return math.nan
+    return areal_concentration_kg_m2 / (grain_density_kg_m3 * (1.0 - porosity))
+
+
+def conductivity_md_ft(permeability_m2: float, width_m: float) -> float:
+    """Fracture conductivity k.w in millidarcy-feet (ISO 13503-5 / API RP 19D): k[mD] x w[ft]."""
+    return darcy(permeability_m2) * 1000.0 * width_m / FOOT_M
+
+
+def walton_oedometric_strain(stress_pa: float, solid_fraction: float, coordination: float,
+                             youngs_pa: float, poisson: float) -> float:
+    """Strain of a random pack of identical frictional Hertz spheres under uniaxial (oedometric) stress,
+    effective-medium theory (Walton 1987, J. Mech. Phys. Solids 35:213, rough spheres):
+    sigma_zz = phi Z E~ eps^(3/2) / (6 pi), E~ = E / (1 - nu^2)  ->  eps = (6 pi sigma / (phi Z E~))^(2/3).
+    NaN where phi or Z is not positive."""
+    e_t = youngs_pa / (1.0 - poisson ** 2)
+    if not (solid_fraction > 0 and coordination > 0 and stress_pa >= 0):
+        return math.nan
+    return (6.0 * math.pi * stress_pa / (solid_fraction * coordination * e_t)) ** (2.0 / 3.0)
+
+
+def _cap(h: float, r: float) -> float:
+    """Volume of the cap of height h (0..2r) cut from a sphere of radius r: pi h^2 (3r - h) / 3."""
+    h = min(max(h, 0.0), 2.0 * r)
+    return math.pi * h * h * (3.0 * r - h) / 3.0
+
+
+def _disc_rect(rho, ax: float, bx: float, ay: float, by: float):
+    """Exact area of the discs of radii `rho` (array, centre 0) inside the rectangle [ax, bx] x [ay, by]:
+    int over x in [ax, bx] of the chord length inside [ay, by], with the closed-form antiderivative
+    F(x) = (x sqrt(rho^2 - x^2) + rho^2 asin(x / rho)) / 2 of sqrt(rho^2 - x^2)."""
+    import numpy as np
+
+    rho = np.asarray(rho, dtype=float)
+    safe = np.where(rho > 0, rho, 1.0)
+
+    def prim(x):
+        x = np.clip(x, -rho, rho)
+        return 0.5 * (x * np.sqrt(np.maximum(rho * rho - x * x, 0.0)) + rho * rho * np.arcsin(x / safe))
+
+    def upper(yc):  # int over [ax, bx] of min(s(x), yc) - (-s(x)) clipped at >= 0, s = sqrt(rho^2 - x^2)
+        # int min(s, yc) dx over x in [ax, bx] where s > -yc ... computed as int of clip(min(s, yc), -s, s)
+        # = int over |x| < rho of (min(s, yc) + s) where min(s, yc) > -s
+        yc = np.asarray(yc, dtype=float)
+        xe = np.sqrt(np.maximum(rho * rho - yc * yc, 0.0))   # s(x) = |yc| at |x| = xe
+        lo_, hi_ = np.maximum(ax, -rho), np.minimum(bx, rho)
+        out = np.zeros_like(rho)
+        pos = yc >= 0
+        # yc >= 0: min(s, yc) = yc for |x| < xe, s for |x| > xe; integrand min(s,yc) + s
+        # yc < 0: integrand (yc + s) where s > -yc, i.e. |x| < xe; else 0
+        def seg(a, b):
+            return np.maximum(np.minimum(b, hi_) - np.maximum(a, lo_), 0.0), np.maximum(a, lo_), np.minimum(b, hi_)
+        # |x| < xe part
+        w, a, b = seg(-xe, xe)
+        inner = np.where(w > 0, (prim(b) - prim(a)) + yc * w, 0.0)
+        # |x| > xe parts (only for yc >= 0): integrand 2 s
+        w1, a1, b1 = seg(-rho, -xe)
+        w2, a2, b2 = seg(xe, rho)
+        outer = np.where(w1 > 0, 2 * (prim(b1) - prim(a1)), 0.0) + np.where(w2 > 0, 2 * (prim(b2) - prim(a2)), 0.0)
+        out = np.where(pos, inner + outer, np.where(w > 0, inner, 0.0))
+        return np.where(rho > 0, out, 0.0)
+
+    # area with y < by minus area with y < ay; "area with y < yc" = int (min(s, yc) + s)^+ dx
+    return np.maximum(upper(by) - upper(ay), 0.0)
+
+
+def sphere_box_volume(centre, radius: float, lo, hi) -> float:
+    """Volume of the part of a sphere inside an axis-aligned box, exact: the whole sphere when no face
+    cuts it, the sphere less one spherical cap pi h^2 (3r - h)/3 when one face does, and otherwise the
+    integral over z of the exact area of the disc slice inside the box's x-y rectangle (`_disc_rect`,
+    closed form), split at every z where that area's formula changes (|z| = sqrt(r^2 - a^2) and
+    sqrt(r^2 - a^2 - b^2) for the face distances a, b) and integrated piecewise by Gauss-Legendre after
+    the substitution z = z0 + (z1 - z0)(1 - cos t)/2, which is exact to rounding for these smooth pieces
+    (tests/analysis/test_response.py checks it against closed cases and Monte Carlo)."""
+    import numpy as np
+
+    c = [float(v) for v in centre]
+    r = float(radius)
+    d = [(c[i] - lo[i], hi[i] - c[i]) for i in range(3)]   # centre to the low and high face of each axis
+    if any(min(a, b) <= -r for a, b in d):
+        return 0.0
+    cuts = [(i, k) for i in range(3) for k in range(2) if d[i][k] < r]
+    if not cuts:
+        return 4.0 / 3.0 * math.pi * r ** 3
+    if len(cuts) == 1:
+        i, k = cuts[0]
+        return 4.0 / 3.0 * math.pi * r ** 3 - _cap(r - d[i][k], r)
+    ax, bx = lo[0] - c[0], hi[0] - c[0]
+    ay, by = lo[1] - c[1], hi[1] - c[1]
+    z0, z1 = max(lo[2] - c[2], -r), min(hi[2] - c[2], r)
+    if z1 <= z0:
+        return 0.0
+    brk = {z0, z1}
+    for a in (ax, bx, ay, by):
+        if abs(a) < r:
+            s = math.sqrt(r * r - a * a)
+            brk |= {s, -s}
+            for b in (ax, bx, ay, by):
+                if a * a + b * b < r * r:
+                    s2 = math.sqrt(r * r - a * a - b * b)
+                    brk |= {s2, -s2}
+    pts = sorted(v for v in brk if z0 <= v <= z1)
+    xg, wg = np.polynomial.legendre.leggauss(48)
+    t = (xg + 1.0) * math.pi / 2.0
+    total = 0.0
+    for p0, p1 in zip(pts[:-1], pts[1:]):
+        if p1 - p0 <= 0:
+            continue
+        z = p0 + (p1 - p0) * (1.0 - np.cos(t)) / 2.0
+        dz = (p1 - p0) * np.sin(t) * math.pi / 4.0
+        rho = np.sqrt(np.maximum(r * r - z * z, 0.0))
+        total += float((wg * _disc_rect(rho, ax, bx, ay, by) * dz).sum())
+    return total

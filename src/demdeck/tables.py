@@ -8,7 +8,6 @@ documented in :data:`SCHEMA` (units in the names); the plateau columns in :data:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .engines.manifest import load_manifest
 from .errors import ParseError
 from .fsutil import atomic_write
 from .parsers import group_series, series
@@ -24,8 +24,8 @@ from .parsers.log import Log, read_log
 from .parsers.stl import read_stl, unit_axis, wall_position_series
 from .parsers.vtk import mesh_stress_series, vtk_kind
 
-__all__ = ["SCHEMA", "PLATEAU_SCHEMA", "COLUMNS", "stress_table", "plateaus", "write_tables",
-           "read_stress_table", "render_markdown"]
+__all__ = ["SCHEMA", "PLATEAU_SCHEMA", "PARTICLE_SCHEMA", "COLUMNS", "stress_table", "plateaus", "write_tables",
+           "read_stress_table", "render_markdown", "particle_table", "NoWallOutputs", "empty_table_note"]
 
 SCHEMA: dict[str, str] = {
     "step": "Engine timestep number (integer). Source: the step in the dump file names and the rows of "
@@ -100,53 +100,6 @@ def _need(cond: bool, path: Path, msg: str) -> None:
 
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _load_manifest(path: Path) -> dict:
-    try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ParseError(path, f"cannot read file: {e.strerror or e}") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ParseError(path, f"not valid JSON: {e}", getattr(e, "lineno", None)) from None
-    _need(isinstance(m, dict), path, "manifest must be a JSON object")
-    dt = m.get("dt_s")
-    _need(dt is None or (_number(dt) and dt > 0), path, f"dt_s must be a positive number (got {dt!r})")
-    walls = m.get("walls")
-    _need(isinstance(walls, list) and walls, path, "manifest needs a non-empty 'walls' list")
-    names = set()
-    for k, w in enumerate(walls):
-        where = f"walls[{k}]"
-        _need(isinstance(w, dict), path, f"{where} must be an object")
-        _need(isinstance(w.get("name"), str) and w["name"], path, f"{where}.name must be a non-empty string")
-        _need(w["name"] not in names, path, f"wall name {w['name']!r} appears twice")
-        names.add(w["name"])
-        a = w.get("area_m2")
-        _need(_number(a) and a > 0, path, f"{where}.area_m2 must be a positive number (got {a!r})")
-        n = w.get("inward_normal")
-        _need(isinstance(n, list) and len(n) == 3 and all(_number(x) for x in n) and any(n), path,
-              f"{where}.inward_normal must be 3 numbers, not all zero (got {n!r})")
-        for key in ("vtk_pattern", "stl_pattern"):
-            p = w.get(key)
-            _need(p is None or (isinstance(p, str) and p.count("*") == 1), path,
-                  f"{where}.{key} must be null or a pattern with one '*' (got {p!r})")
-    av = m.get("averages")
-    if av is not None:
-        _need(isinstance(av, dict) and isinstance(av.get("file"), str), path, "averages.file must be a string")
-        cols = av.get("columns")
-        _need(isinstance(cols, list) and cols and all(isinstance(c, str) for c in cols), path,
-              "averages.columns must be a non-empty list of strings")
-    stages = m.get("stages") or []
-    _need(isinstance(stages, list), path, "stages must be a list")
-    for k, s in enumerate(stages):
-        where = f"stages[{k}]"
-        _need(isinstance(s, dict) and isinstance(s.get("name"), str), path, f"{where}.name must be a string")
-        f, l = s.get("first_step"), s.get("last_step")
-        _need(isinstance(f, int) and isinstance(l, int) and 0 <= f <= l, path,
-              f"{where} needs integer first_step <= last_step")
-        t = s.get("target_stress_pa")
-        _need(t is None or _number(t), path, f"{where}.target_stress_pa must be a number or null")
-    return m
 
 
 # ---------------------------------------------------------------- helpers
@@ -266,31 +219,32 @@ def stress_table(run_dir: str | os.PathLike, *, dt_s: float | None = None) -> pd
 
 
 def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd.DataFrame:
-    m = _load_manifest(mpath)
-    dt = dt_arg if dt_arg is not None else m.get("dt_s")
+    m = load_manifest(mpath)
+    if not m.walls:
+        raise ParseError(mpath, "manifest needs a non-empty 'walls' list: the deck writes no wall output to table")
+    dt = dt_arg if dt_arg is not None else m.dt_s
     if dt is None:
         raise ParseError(mpath, "manifest has no dt_s; pass --dt")
-    stages = m.get("stages") or []
+    stages = [s.model_dump() for s in m.stages]
 
     avg = None
-    av = m.get("averages")
-    if av is not None:
-        apath = run_dir / av["file"]
+    if m.averages is not None:
+        apath = run_dir / m.averages.file
         if not apath.is_file():
             raise ParseError(apath, "averages file listed in outputs.json is missing")
-        avg = read_avetime(apath, av["columns"])
+        avg = read_avetime(apath, m.averages.columns)
 
     frames = []
-    for w in m["walls"]:
-        name = w["name"]
-        n_in = np.asarray(w["inward_normal"], dtype=np.float64)
+    for w in m.walls:
+        name = w.name
+        n_in = np.asarray(w.inward_normal, dtype=np.float64)
         n_in = n_in / np.linalg.norm(n_in)
         axis = unit_axis(n_in)
         parts = []
-        if w.get("vtk_pattern"):
-            items = series(w["vtk_pattern"], run_dir)
+        if w.vtk_pattern:
+            items = series(w.vtk_pattern, run_dir)
             if not items:
-                raise ParseError(run_dir / w["vtk_pattern"], "no files match this VTK pattern from outputs.json")
+                raise ParseError(run_dir / w.vtk_pattern, "no files match this VTK pattern from outputs.json")
             v = mesh_stress_series(items)
             parts.append(v[["step", "normal_stress_pa", "shear_stress_pa"]])
         if avg is not None:
@@ -303,10 +257,10 @@ def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd
                 if p is not None:
                     a["_pos_avg"] = p
                 parts.append(a)
-        if w.get("stl_pattern"):
-            items = series(w["stl_pattern"], run_dir)
+        if w.stl_pattern:
+            items = series(w.stl_pattern, run_dir)
             if not items:
-                raise ParseError(run_dir / w["stl_pattern"], "no files match this STL pattern from outputs.json")
+                raise ParseError(run_dir / w.stl_pattern, "no files match this STL pattern from outputs.json")
             s = wall_position_series(items, axis=axis)
             parts.append(s[["step", "position_m"]].rename(columns={"position_m": "_pos_stl"}))
         if not parts:
@@ -317,29 +271,28 @@ def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd
         df["wall"] = name
         df["time_s"] = steps * float(dt)
         df["stage"] = _stage_names(steps, stages)
-        df["area_m2"] = float(w["area_m2"])
+        df["area_m2"] = float(w.area_m2)
         if "mean_force_n" in df.columns:
-            df["mean_normal_stress_pa"] = df["mean_force_n"] / float(w["area_m2"])
-        df["target_stress_pa"] = _targets(steps, stages) if w.get("kind") == "servo" else np.nan
+            df["mean_normal_stress_pa"] = df["mean_force_n"] / float(w.area_m2)
+        df["target_stress_pa"] = _targets(steps, stages) if w.kind == "servo" else np.nan
         frames.append(df)
-    return _finish(frames, [w["name"] for w in m["walls"]])
+    return _finish(frames, [w.name for w in m.walls])
 
 
 def servo_stress(run_dir: str | os.PathLike) -> dict[int, float]:
     """The servo wall's averaged normal stress (Pa) at each output step, from the averages file alone
     (what the cost model needs at the end of a run: no dumps read). Empty without a servo wall."""
     run_dir = Path(run_dir)
-    m = _load_manifest(run_dir / "outputs.json")
-    av = m.get("averages")
-    servo = [w for w in m["walls"] if w.get("kind") == "servo"]
-    if av is None or not servo:
+    m = load_manifest(run_dir)
+    servo = [w for w in m.walls if w.kind == "servo"]
+    if m.averages is None or not servo:
         return {}
-    avg = read_avetime(run_dir / av["file"], av["columns"])
-    n_in = np.asarray(servo[0]["inward_normal"], dtype=np.float64)
-    f = _project(avg, servo[0]["name"], (".fx", ".fy", ".fz"), n_in / np.linalg.norm(n_in))
+    avg = read_avetime(run_dir / m.averages.file, m.averages.columns)
+    n_in = np.asarray(servo[0].inward_normal, dtype=np.float64)
+    f = _project(avg, servo[0].name, (".fx", ".fy", ".fz"), n_in / np.linalg.norm(n_in))
     if f is None:
         return {}
-    return dict(zip(avg["step"].tolist(), (-f / float(servo[0]["area_m2"])).tolist()))
+    return dict(zip(avg["step"].tolist(), (-f / float(servo[0].area_m2)).tolist()))
 
 
 def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
@@ -358,8 +311,7 @@ def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
                 raise ParseError(folder, f"STL series {prefix!r} found in two folders; point at one of them")
             stl[prefix] = items
     if not vtk and not stl:
-        raise ParseError(run_dir, "no outputs.json and no mesh VTK or STL dump series (name_<step>.vtk/.stl) "
-                                  "here or in post/")
+        raise NoWallOutputs(run_dir, no_wall_outputs_message(run_dir))
 
     log: Log | None = None
     lpath = find_log(run_dir)
@@ -380,13 +332,23 @@ def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
                                    target_stress_pa=None))
 
     frames = []
+    split: dict[str, pd.DataFrame] = {}  # one STL series holding several meshes: one wall per mesh
+    for prefix in list(stl):
+        walls = _split_stl_series(run_dir, prefix, stl[prefix])
+        if walls:
+            del stl[prefix]
+            for wname, df in walls.items():
+                stl[wname], split[wname] = [], df
     names = sorted(set(vtk) | set(stl))
     for name in names:
         parts = []
         if name in vtk:
             v = mesh_stress_series(vtk[name])
             parts.append(v[["step", "normal_stress_pa", "shear_stress_pa", "area_m2"]])
-        if name in stl:
+        if name in stl and name in split:
+            parts.append(split[name][["step", "_pos_stl", "area_m2"]] if name not in vtk
+                         else split[name][["step", "_pos_stl"]])
+        elif name in stl:
             first = read_stl(stl[name][-1][1])
             if first.normal_coherence > 0.99:
                 s = wall_position_series(stl[name], axis=first.normal)
@@ -528,3 +490,235 @@ def render_markdown(table: pd.DataFrame, columns: list[str] | None = None, digit
     for row in table[cols].itertuples(index=False, name=None):
         lines.append("| " + " | ".join(_fmt(v, digits) for v in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- folders without wall outputs
+class NoWallOutputs(ParseError):
+    """A folder without outputs.json and without mesh VTK or STL dumps: there is no wall stress to table
+    (`particle_table` may still table its particle dumps)."""
+
+
+def _deck_text(folder: Path) -> str:
+    """The text of the hand-written deck(s) next to a folder's outputs (``in.*`` here or in the parent)."""
+    texts = []
+    for d in (folder, folder.parent):
+        for p in sorted(d.glob("in.*")):
+            if p.is_file() and p.stat().st_size < 1 << 20:
+                texts.append(p.read_bytes().decode("utf-8", errors="replace"))
+        if texts:
+            break
+    return "\n".join(texts)
+
+
+def no_wall_outputs_message(folder: Path) -> str:
+    """Why a hand-written deck's folder has no stress to table, and what to add to the deck."""
+    import re
+
+    deck = _deck_text(Path(folder))
+    primitive = re.findall(r"^\s*fix\s+(\S+)\s+\S+\s+wall/gran\b[^\n]*\bprimitive\b", deck, re.MULTILINE)
+    why = (f"its walls are primitive wall/gran walls ({', '.join(primitive[:6])}"
+           + (", ..." if len(primitive) > 6 else "") + "), and primitive walls dump no forces"
+           if primitive else "the deck dumps no wall forces")
+    return (f"no outputs.json and no mesh VTK or STL dump series (name_<step>.vtk/.stl) here or in post/: "
+            f"{why}; to table wall stress, make the wall a mesh (`fix plate all mesh/surface file plate.stl "
+            f"type 1` used by `fix w all wall/gran ... mesh n_meshes 1 meshes plate`) and dump it with "
+            f"`dump d all mesh/gran/VTK 1000 post/mesh_*.vtk stress plate`, or average a wall force into a "
+            f"file (`fix f all ave/time 1 1000 1000 f_plate[1] f_plate[2] f_plate[3] file post/wall_forces.txt`)")
+
+
+PARTICLE_SCHEMA: dict[str, str] = {
+    "step": "Step of the particle dump (from its file name).",
+    "time_s": "step x dt (dt from the log, or --dt); NaN when unknown.",
+    "particles": "Number of particles in the dump.",
+    "kinetic_energy_j": "Translational kinetic energy sum_i m_i |v_i|^2 / 2, J: from the dump's `mass` (or "
+                        "`density` and `radius`) and velocities where it has them, else the log's thermo "
+                        "`ke` at this step; NaN where neither is there.",
+    "kinetic_energy_source": "`dump` or `log` (or empty): where `kinetic_energy_j` comes from.",
+    "solid_volume_m3": "Sum of the spheres' volumes 4/3 pi r^3, m3.",
+    "bbox_volume_m3": "Volume of the particles' bounding box (each centre +- its radius), m3.",
+    "packing_fraction_bbox": "`solid_volume_m3` / `bbox_volume_m3`: a packing estimate (biased low by the "
+                             "loose layer at the free surface and the gaps at the box's walls).",
+    "mean_coordination": "Mean number of touching neighbours per particle (pairs closer than the sum of "
+                         "their radii, x 2 / particles; particle-wall contacts not counted); NaN above "
+                         "20000 particles.",
+}
+
+
+def _coordination(xyz: np.ndarray, r: np.ndarray) -> float:
+    n = len(r)
+    if n == 0 or n > 20000:
+        return float("nan")
+    contacts = 0
+    for i0 in range(0, n, 1000):  # chunked all-pairs: fine for the few thousand grains of a tutorial
+        d = np.linalg.norm(xyz[i0:i0 + 1000, None, :] - xyz[None, :, :], axis=2)
+        touch = d < (r[i0:i0 + 1000, None] + r[None, :])
+        idx = np.arange(i0, min(i0 + 1000, n))
+        touch[np.arange(len(idx)), idx] = False
+        contacts += int(touch.sum())
+    return contacts / n  # each pair counted from both sides: 2 x pairs / n
+
+
+def particle_table(folder: str | os.PathLike, *, dt_s: float | None = None,
+                   pattern: str | None = None) -> pd.DataFrame:
+    """Per particle-dump step of a folder (or its post/): particle count, kinetic energy, a bounding-box
+    packing estimate and the mean coordination; columns as in :data:`PARTICLE_SCHEMA`. The dumps are
+    recognised by their content (VTK POLYDATA with vertices), whatever their names, or given by
+    ``pattern`` (one ``*``, relative to ``folder``). ParseError if there are none."""
+    from .parsers.vtk import read_particles_vtk
+
+    folder = Path(folder)
+    items = particle_series(folder, pattern)
+    log = None
+    lpath = find_log(folder)
+    if lpath is not None:
+        try:
+            log = read_log(lpath, allow_truncated=True)
+        except ParseError:
+            log = None
+    dt = dt_s if dt_s is not None else (log.timesteps[-1].dt_s if log is not None and log.timesteps
+                                        and len({t.dt_s for t in log.timesteps}) == 1 else None)
+    ke_log = {}
+    if log is not None and "ke" in log.thermo.columns:
+        ke_log = dict(zip(log.thermo["step"].astype(int), log.thermo["ke"].astype(float)))
+    rows = []
+    for step, path in items:
+        d = read_particles_vtk(path)
+        r = d["radius"].to_numpy(float) if "radius" in d.columns else None
+        v2 = (d["vx"] ** 2 + d["vy"] ** 2 + d["vz"] ** 2).to_numpy(float) if {"vx", "vy", "vz"} <= set(d.columns) else None
+        ke, src = float("nan"), ""
+        if v2 is not None and "mass" in d.columns:
+            ke, src = float(0.5 * (d["mass"].to_numpy(float) * v2).sum()), "dump"
+        elif v2 is not None and r is not None and "density" in d.columns:
+            ke, src = float(0.5 * (d["density"].to_numpy(float) * 4 / 3 * np.pi * r ** 3 * v2).sum()), "dump"
+        elif step in ke_log:
+            ke, src = ke_log[step], "log"
+        solid = bbox = coord = float("nan")
+        if r is not None and len(d):
+            xyz = d[["x", "y", "z"]].to_numpy(float)
+            solid = float((4 / 3 * np.pi * r ** 3).sum())
+            bbox = float(np.prod((xyz + r[:, None]).max(axis=0) - (xyz - r[:, None]).min(axis=0)))
+            coord = _coordination(xyz, r)
+        rows.append(dict(step=step, time_s=step * dt if dt else float("nan"), particles=len(d),
+                         kinetic_energy_j=ke, kinetic_energy_source=src, solid_volume_m3=solid,
+                         bbox_volume_m3=bbox,
+                         packing_fraction_bbox=solid / bbox if bbox and bbox > 0 else float("nan"),
+                         mean_coordination=coord))
+    return pd.DataFrame(rows, columns=list(PARTICLE_SCHEMA)).astype({"step": np.int64, "particles": np.int64})
+
+
+def particle_series(folder: Path, pattern: str | None = None) -> list[tuple[int, Path]]:
+    """The particle dump series of a folder (or its post/), by content: the one VTK series whose files
+    are particle dumps (bounding-box files are not); ParseError if there is none or more than one."""
+    folder = Path(folder)
+    if pattern is not None:
+        items = series(pattern, folder)
+        if not items:
+            raise ParseError(folder / pattern, "no files match this pattern")
+        return items
+    found: dict[str, list] = {}
+    for d in [folder] + ([folder / "post"] if (folder / "post").is_dir() else []):
+        for prefix, items in group_series(d, "vtk").items():
+            if vtk_kind(items[-1][1]) == "particles":
+                found[str((d / prefix).relative_to(folder))] = items
+    if not found:
+        raise ParseError(folder, "no particle dump series here or in post/ (VTK files of `dump custom/vtk`)")
+    if len(found) > 1:
+        raise ParseError(folder, f"several particle dump series ({', '.join(sorted(found))}); choose one with "
+                                 f"--pattern, e.g. --pattern '{sorted(found)[0]}_*.vtk'")
+    return next(iter(found.values()))
+
+
+def empty_table_note(table: pd.DataFrame) -> str | None:
+    """What a stress table lacks, in one sentence: no rows, no stress column with a value, no position."""
+    if table.empty:
+        return "the table is empty: no dump step was found"
+    stress = [c for c in ("normal_stress_pa", "shear_stress_pa", "mean_normal_stress_pa") if table[c].notna().any()]
+    if stress:
+        return None
+    note = ("the table holds no stress: every stress column is empty, because STL dumps carry no forces "
+            "(only the walls' positions); add `dump d all mesh/gran/VTK N post/mesh_*.vtk stress MESHFIX` "
+            "to the deck for wall stresses")
+    if not table["wall_position_m"].notna().any():
+        note += ", and no wall position either (a wall position needs a flat wall)"
+    return note
+
+
+# ---------------------------------------------------------------- STL dumps of several meshes
+def _components(tris: np.ndarray) -> list[np.ndarray]:
+    """Triangle indices of each connected piece (triangles sharing a vertex), by first triangle."""
+    n = len(tris)
+    _, inv = np.unique(np.round(tris.reshape(-1, 3), 12), axis=0, return_inverse=True)
+    inv = inv.reshape(n, 3)
+    parent = list(range(n))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    owner: dict[int, int] = {}
+    for t in range(n):
+        for v in inv[t]:
+            v = int(v)
+            if v in owner:
+                ra, rb = find(owner[v]), find(t)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+            else:
+                owner[v] = t
+    roots = np.array([find(t) for t in range(n)])
+    return [np.flatnonzero(roots == r) for r in sorted(set(roots.tolist()))]
+
+
+def _deck_meshes(folder: Path) -> list[tuple[str, int]]:
+    """(fix id, triangle count) of each `fix ... mesh/surface file F` of the deck, in deck order; empty
+    when a mesh file cannot be found or counted."""
+    import re
+
+    from .parsers.stl import validate_stl
+
+    out = []
+    text = _deck_text(folder)
+    for m in re.finditer(r"^\s*fix\s+(\S+)\s+\S+\s+mesh/surface\S*\s+file\s+(\S+)", text, re.MULTILINE):
+        f = next((b / m.group(2) for b in (folder, folder.parent) if (b / m.group(2)).is_file()), None)
+        if f is None:
+            return []
+        try:
+            out.append((m.group(1), len(validate_stl(f))))
+        except ParseError:  # e.g. a hand-made ASCII STL without its last newline: count its facets
+            n = f.read_bytes().lower().count(b"facet normal")
+            if not n:
+                return []
+            out.append((m.group(1), n))
+    return out
+
+
+def _split_stl_series(folder: Path, prefix: str, items: list) -> dict[str, pd.DataFrame] | None:
+    """A `dump mesh/stl` series that holds several meshes in one solid (LIGGGHTS writes every mesh into
+    each file): one position/area frame per mesh, named by the deck's mesh fix ids where their triangle
+    counts match the pieces in order, else `<prefix>_1`, `<prefix>_2`, ...; None for a single mesh."""
+    from .parsers.stl import validate_stl
+
+    last = validate_stl(items[-1][1])
+    comps = _components(last)
+    if len(comps) < 2:
+        return None
+    deck = _deck_meshes(folder)
+    names = ([d[0] for d in deck] if [len(c) for c in comps] == [d[1] for d in deck]
+             else [f"{prefix}_{k + 1}" for k in range(len(comps))])
+    rows: dict[str, list] = {n: [] for n in names}
+    for step, path in items:
+        tris = validate_stl(path)
+        if len(tris) != len(last):
+            raise ParseError(path, f"has {len(tris)} facets, the series' last file {len(last)}")
+        for name, idx in zip(names, comps):
+            t = tris[idx]
+            cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+            area = 0.5 * float(np.linalg.norm(cross, axis=1).sum())
+            nsum = 0.5 * cross.sum(axis=0)
+            coherent = area > 0 and float(np.linalg.norm(nsum)) / area > 0.99
+            centroid = np.unique(t.reshape(-1, 3), axis=0).mean(axis=0)
+            pos = float(np.dot(centroid, unit_axis(nsum))) if coherent else np.nan
+            rows[name].append(dict(step=step, _pos_stl=pos, area_m2=area))
+    return {n: pd.DataFrame(r).astype({"step": np.int64}) for n, r in rows.items()}

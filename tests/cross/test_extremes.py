@@ -211,7 +211,7 @@ def test_servo_gains_high_enough_to_chatter_stay_bounded(engine, tmp_path):
     assert res.status == "completed", res.reason
     log = read_log(run_dir / LOGS[engine])
     assert lost_atoms(log) is None and first_nan(log) is None
-    man = prepared.deck.manifest
+    man = prepared.deck.manifest.as_json()
     f = read_avetime(run_dir / man["averages"]["file"], man["averages"]["columns"])
     fz, z = f["upper.fz"].to_numpy(), f["upper.z"].to_numpy()
     assert np.isfinite(fz).all() and np.isfinite(z).all()

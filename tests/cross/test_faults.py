@@ -27,6 +27,7 @@ import pytest
 
 from demdeck import cost
 from demdeck.engines.prepare import prepare
+from demdeck.engines.manifest import load_manifest
 from demdeck.errors import ParseError, SceneError
 from demdeck.fsutil import write_json_atomic
 from demdeck.engines.liggghts.runner import LiggghtsRunner
@@ -386,7 +387,7 @@ def test_dump_deleted_after_it_was_listed(tmp_path, monkeypatch):
 def test_salvage_sets_aside_what_a_kill_cut_and_keeps_the_rest(tmp_path):
     run = _copy_run(tmp_path)
     full = stress_table(run)
-    manifest = json.loads((run / "outputs.json").read_text())
+    manifest = load_manifest(run)
     av = run / "post/wall_forces.txt"
     av.write_bytes(av.read_bytes()[:-5])               # a cut last row
     last = run / "post/mesh_upper_80000.vtk"

@@ -233,24 +233,24 @@ def test_unstable_scene_is_refused_like_on_liggghts():
 
 
 def test_manifest_has_the_liggghts_schema():
-    lig = prepare(load_scene(SMOKE), "liggghts").deck.manifest
-    lmp = _prep().deck.manifest
-    assert set(lig) <= set(lmp)
-    assert set(lmp) - set(lig) == {"particle_dumps", "not_written"}
+    lig = prepare(load_scene(SMOKE), "liggghts").deck.manifest.as_json()
+    lmp = _prep().deck.manifest.as_json()
+    assert set(lig) <= set(lmp)  # one Manifest type for both engines
+    assert set(lmp) - set(lig) <= {"particle_dumps"} and lig["not_written"] == []
     assert lmp["engine"] == "lammps" and lmp["averages"] == lig["averages"]
     for key in ("dt_s", "output_every", "total_steps", "stages"):
         assert lmp[key] == lig[key]
     for a, b in zip(lig["walls"], lmp["walls"]):
         assert {k: a[k] for k in ("name", "kind", "area_m2", "inward_normal")} == \
                {k: b[k] for k in ("name", "kind", "area_m2", "inward_normal")}
-        assert b["vtk_pattern"] is None and b["stl_pattern"] is None
+        assert b.get("vtk_pattern") is None and b.get("stl_pattern") is None
     assert lmp["not_written"] == ["mesh_vtk_every_steps", "wall_stl_every_steps"]
     deck = _deck()
-    assert not re.search(r"^dump ", deck, re.M)
+    assert not re.search(r"^dump (?!s[pc]_)", deck, re.M)   # only the stage-end pack (analysis/response.py)
     assert "# not written (this LAMMPS build has no VTK or STL dump)" in deck
     particles = _prep("outputs.particles_vtk_every_steps=1000")
     assert "dump particles all custom 1000 post/particles_*.txt id type x y z" in particles.deck.files["in.deck"]
-    assert particles.deck.manifest["particle_dumps"]["pattern"] == "post/particles_*.txt"
+    assert particles.deck.manifest.particle_dumps.pattern == "post/particles_*.txt"
 
 
 def test_capabilities_are_declared():

@@ -49,7 +49,7 @@ def test_renders_or_refuses_by_declared_capabilities(path, overrides, engine):
         deck = prepared.deck
         assert deck.engine == engine and deck.main in deck.files
         assert deck.files[deck.main].lstrip().startswith("# demdeck")
-        man = deck.manifest
+        man = deck.manifest.as_json()
         assert {"engine", "dt_s", "output_every", "total_steps", "walls", "averages", "stages"} <= set(man)
         assert man["total_steps"] == sum(s["last_step"] - s["first_step"] for s in man["stages"])
 
@@ -63,7 +63,7 @@ def test_every_backend_declares_its_contract(engine):
 
 
 def test_the_same_scene_gives_the_same_table_schema_on_both_engines():
-    manifests = {e: prepare(load_scene(STUDIES / "smoke.toml"), e).deck.manifest for e in ENGINES}
+    manifests = {e: prepare(load_scene(STUDIES / "smoke.toml"), e).deck.manifest.as_json() for e in ENGINES}
     assert manifests["liggghts"]["averages"] == manifests["lammps"]["averages"]
     assert [w["name"] for w in manifests["liggghts"]["walls"]] == [w["name"] for w in manifests["lammps"]["walls"]]
 

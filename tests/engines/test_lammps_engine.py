@@ -153,7 +153,7 @@ def test_hertz_impact_same_restitution_and_contact_time(kind, tmp_path):
         if kind == "meshes":
             f = _averages(run_dir)["lower.fz"]
             touching = f.index[f.abs() > 0]
-            tc = (touching.max() - touching.min() + 1) * prepared.deck.manifest["dt_s"]
+            tc = (touching.max() - touching.min() + 1) * prepared.deck.manifest.dt_s
         out[engine] = (e, tc)
     (e_l, tc_l), (e_m, tc_m) = out["liggghts"], out["lammps"]
     assert e_l == pytest.approx(0.3, rel=0.01)               # e_in = 0.3 comes back out (dt = T_R/50)
@@ -174,7 +174,7 @@ def shared_start(tmp_path_factory):
     if shutil.which("liggghts") is None:
         pytest.skip("LIGGGHTS is not installed")
     tmp = tmp_path_factory.mktemp("shared")
-    total = prepare(load_scene(SMOKE), "liggghts").deck.manifest["total_steps"]
+    total = prepare(load_scene(SMOKE), "liggghts").deck.manifest.total_steps
     _, run_dir, res = _run(SMOKE, "liggghts", tmp / "pre", [f"outputs.particles_vtk_every_steps={total}"])
     assert res.status == "completed", res.reason
     csv = write_positions(run_dir, tmp / "start.csv", velocities=False)

@@ -143,5 +143,5 @@ def test_processor_grid_keeps_the_loading_axis_whole():
 
 def test_diagnose_reads_real_failure_lines():
     assert diagnose("Step Atoms\nERROR: Lost atoms: original 10 current 9\n").startswith("ERROR")
-    assert "NaN" in diagnose("Step Atoms KinEng\n  100  10  nan  1.0\n")
+    assert "NaN" in diagnose("Step Atoms KinEng Press\n  100  10  nan  1.0\n")
     assert diagnose("   100   10   1.0   2.0\nLoop time of 1.0\n") is None

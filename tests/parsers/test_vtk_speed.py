@@ -1,4 +1,4 @@
-"""The fast VTK paths: ASCII dumps parsed once, by demdeck's walk (no second read by VTK), and series read
+"""The fast VTK paths: dumps parsed once, by demdeck's walk (no second read by VTK), and series read
 by a pool of workers (threads or processes). Both must give exactly what the plain readers give (see the
 vtk module docstring); the speed itself is measured by `python -m bench parsing`.
 """
@@ -199,18 +199,13 @@ def test_series_refuses_a_file_with_other_arrays(tmp_path):
     assert e.value.path == str(renamed)
 
 
-def test_binary_dump_changed_between_walk_and_vtk(tmp_path, monkeypatch):
-    """BINARY dumps are read twice (walk, then VTK): a dump cut in between is refused, naming it.
-    (ASCII dumps are read once: there is no such window.)"""
-    victim = tmp_path / "mesh_upper_bin_80000.vtk"
-    shutil.copy(BIN / victim.name, victim)
-    real = vtk_mod._vtk_read
+def test_binary_dumps_are_read_once_too(monkeypatch):
+    """BINARY dumps, like ASCII ones, are read once, by the walk (its numbers decoded from the same
+    bytes): VTK never reads them on the way to a table, so there is no window between two reads
+    (tests/parsers/test_vtk_one_pass.py)."""
+    def no_vtk(path):
+        raise AssertionError(f"VTK read {path}")
 
-    def racing(path):
-        victim.write_bytes(victim.read_bytes()[:400])
-        return real(path)
-
-    monkeypatch.setattr(vtk_mod, "_vtk_read", racing)
-    with pytest.raises(ParseError) as e:
-        vtk_mod.mesh_stress(victim)
-    assert e.value.path == str(victim)
+    monkeypatch.setattr(vtk_mod, "_vtk_read", no_vtk)
+    assert vtk_mod.mesh_stress(BIN / "mesh_upper_bin_80000.vtk").n_cells > 0
+    assert len(read_particles_vtk(BIN / "particles_bin_80000.vtk")) > 0

@@ -30,7 +30,7 @@ def test_default_jobs_follow_cores_and_ranks():
 def _fake_running_case(tmp_path: Path, step: int) -> Path:
     d = tmp_path / "cases" / "abcdef0123456789-liggghts"
     (d / "post").mkdir(parents=True)
-    (d / "outputs.json").write_text(json.dumps({"total_steps": 4000,
+    (d / "outputs.json").write_text(json.dumps({"engine": "liggghts", "total_steps": 4000, "walls": [],
                                                 "averages": {"file": "post/wall_forces.txt", "columns": ["a"]}}))
     (d / "post" / "wall_forces.txt").write_text("# Time-averaged data\n# TimeStep a\n1000 0.5\n"
                                                 f"{step} 0.25\n{step + 1000} 0.")   # last line still being written

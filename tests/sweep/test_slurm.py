@@ -98,3 +98,15 @@ def test_cancelled_task_is_resubmitted_and_mpi_case_runs_in_its_allocation(slurm
     result = json.loads((out / "cases" / cid / "result.json").read_text())
     assert result["status"] == "completed" and result["np"] == 2
     assert "ran 1 " in proc.stderr
+
+
+def test_more_nodes_than_the_cluster_has_is_refused_in_one_sentence(slurm, tmp_path):
+    """--nodes 2 on this one-node cluster: sbatch would accept the array and leave it pending for ever
+    (Slurm's default EnforcePartLimits=NO), so demdeck asks sinfo first and refuses in one sentence,
+    submitting nothing."""
+    study = write_study(tmp_path, SHORT + '[sweep]\n"insertion.seed" = [11]\n')
+    out = tmp_path / "sweep"
+    proc = run_cli("sweep", study, "--out", out, "--executor", "slurm", "--nodes", "2", "--no-wait", "--no-progress")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "--nodes 2 asks for more nodes than partition" in proc.stderr or "the default partition" in proc.stderr
+    assert "has (1)" in proc.stderr and not _submissions(out)

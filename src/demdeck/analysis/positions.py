@@ -9,12 +9,12 @@
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import pandas as pd
 
+from demdeck.engines.manifest import MANIFEST, load_manifest
 from demdeck.errors import DemError, ParseError
 from demdeck.parsers.dump import read_lammps_dump
 from demdeck.scene.model import POSITION_COLUMNS
@@ -23,34 +23,42 @@ VELOCITY_COLUMNS = ("vx_m_s", "vy_m_s", "vz_m_s")
 
 
 # ---------------------------------------------------------------- positions from a finished run
-def _manifest(run_dir: Path) -> dict:
-    try:
-        return json.loads((run_dir / "outputs.json").read_text())
-    except FileNotFoundError:
-        return {}
-    except ValueError as exc:
-        raise ParseError(run_dir / "outputs.json", f"is not JSON ({exc})") from None
-
-
-def _dump_files(run_dir: Path) -> list[tuple[int, Path, str]]:
+def _dump_files(run_dir: Path, pattern: str | None = None) -> list[tuple[int, Path, str]]:
     from demdeck.parsers import series
 
-    man = _manifest(run_dir)
+    if pattern is not None:  # --pattern: the user's own dump series (VTK or LAMMPS text, by extension)
+        kind = "vtk" if pattern.lower().endswith(".vtk") else "lammps"
+        return sorted((s, p, kind) for s, p in series(pattern, run_dir))
+
+    man = load_manifest(run_dir) if (run_dir / MANIFEST).is_file() else None
     found = []
-    pd_ = man.get("particle_dumps") or {}
-    if pd_.get("pattern"):
-        found += [(s, p, "lammps") for s, p in series(pd_["pattern"], run_dir)]
+    if man is not None and man.particle_dumps is not None and man.particle_dumps.pattern:
+        found += [(s, p, "lammps") for s, p in series(man.particle_dumps.pattern, run_dir)]
     if not found:
         found += [(s, p, "lammps") for s, p in series("post/particles_*.txt", run_dir)]
         found += [(s, p, "vtk") for s, p in series("post/particles_*.vtk", run_dir)]
+    if not found and man is None:  # a hand-written deck: its particle dumps by content, whatever their name
+        from demdeck.tables import particle_series
+
+        try:
+            found += [(s, p, "vtk") for s, p in particle_series(run_dir)]
+        except ParseError as exc:
+            if "several particle dump series" in str(exc):
+                raise DemError(str(exc).split(": ", 1)[-1]) from None
     return sorted(found)
 
 
-def run_particles(run_dir: str | os.PathLike, step: int | None = None) -> pd.DataFrame:
+def run_particles(run_dir: str | os.PathLike, step: int | None = None, pattern: str | None = None) -> pd.DataFrame:
     """The particles of a run's particle dump at `step` (default: the last one) as the positions table:
     diameter_m, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s (sorted by particle id where the dump has ids)."""
     run_dir = Path(run_dir)
-    dumps = _dump_files(run_dir)
+    dumps = _dump_files(run_dir, pattern)
+    if not dumps and pattern is not None:
+        raise DemError(f"no files in {run_dir} match --pattern {pattern!r} (one '*' where the step goes)")
+    if not dumps and not (run_dir / "outputs.json").is_file():
+        raise DemError(f"{run_dir} holds no particle dump (VTK files of `dump custom/vtk`, here or in post/): "
+                       f"add one to the deck, e.g. `dump d all custom/vtk 1000 post/particles_*.vtk id type "
+                       f"x y z vx vy vz radius`, or name a series with --pattern 'post/NAME_*.vtk'")
     if not dumps:
         raise DemError(f"{run_dir} holds no particle dump (post/particles_*.vtk or .txt): run the scene "
                        f"with outputs.particles_vtk_every_steps > 0")
@@ -83,7 +91,7 @@ def run_particles(run_dir: str | os.PathLike, step: int | None = None) -> pd.Dat
 
 
 def write_positions(run_dir: str | os.PathLike, csv_path: str | os.PathLike, *, step: int | None = None,
-                    velocities: bool = True) -> Path:
+                    velocities: bool = True, pattern: str | None = None) -> Path:
     """Write the particles of a finished run as a positions CSV (see `run_particles`); returns the path.
 
     Use it as `insertion.positions_file` of a scene to start either engine from that state. With
@@ -91,7 +99,7 @@ def write_positions(run_dir: str | os.PathLike, csv_path: str | os.PathLike, *, 
     """
     from demdeck.fsutil import write_bytes_atomic
 
-    table = run_particles(run_dir, step)
+    table = run_particles(run_dir, step, pattern)
     if not velocities:
         table = table[list(POSITION_COLUMNS)]
     csv_path = Path(csv_path)

@@ -92,7 +92,7 @@ def run_case(scene_path: Path, overrides: list[str], engine: str, run_dir: Path)
     run_dir = write_run_dir(prepared, run_dir, overwrite=True)
     res = runner_for(engine).run(run_dir, prepared, progress=False)
     row = {"status": res.status, "reason": res.reason, "wall_s": res.wall_s, "steps": res.total_steps,
-           "steps_completed": res.steps_completed, "dt_s": prepared.deck.manifest["dt_s"],
+           "steps_completed": res.steps_completed, "dt_s": prepared.deck.manifest.dt_s,
            "particles": res.particles,
            "dump_bytes": sum(p.stat().st_size for p in (run_dir / "post").rglob("*") if p.is_file())}
     if res.status == "completed":

@@ -7,7 +7,7 @@ trajectory written every step (`outputs.particles_text_every_steps = 1`).
 Sources of the cases and of the reference values:
 
 - Chung, Y.C. & Ooi, J.Y. (2011) "Benchmark tests for verifying discrete element modelling codes at
-  particle impact level", Granular Matter 13:643-656 (parameters as in /work/shared/ENGINES.md):
+  particle impact level", Granular Matter 13:643-656 (parameters as in docs/engines.md):
   test 1 (sphere-sphere, elastic), test 2 (sphere on a rigid plane, elastic), test 3 (normal restitution),
   test 4 (oblique impact with friction): in the sliding regime rigid-body impulse theory gives e_t and
   the spin; at every angle, the sliding ones and the sticking ones below atan(3.5 mu (1+e)) (where the
@@ -18,7 +18,7 @@ Sources of the cases and of the reference values:
 - Hertz impact: Johnson (1985) "Contact Mechanics", sec. 11.4, with the exact 2.8683 constant of the
   contact-time integral (`physics.hertz_impact`).
 - Spring-dashpot oscillator and the bouncing ball: the seed's hand calculations (`physics.spring_dashpot`);
-  LIGGGHTS' hooke stiffness and damping from its normal_model_hooke source (ENGINES.md).
+  LIGGGHTS' hooke stiffness and damping from its normal_model_hooke source (docs/engines.md).
 
 Tolerances (at the timesteps chosen below): elastic quantities 0.5 %, damped ones 2 % (issue 5).
 """
@@ -42,7 +42,7 @@ DAMPED_TOL = 0.02
 BOUND_TOL = 0.001  # a bound met with equality (Coulomb while sliding) may be passed by the time stepping
 CHUNG_OOI = "Chung & Ooi (2011), Granular Matter 13:643"
 
-#: timestep: dt = min(DT_RAYLEIGH T_R, t_c / STEPS_PER_CONTACT) (ENGINES.md: LIGGGHTS reproduced the
+#: timestep: dt = min(DT_RAYLEIGH T_R, t_c / STEPS_PER_CONTACT) (docs/engines.md: LIGGGHTS reproduced the
 #: Hertz anchors to 4 digits at T_R/50)
 DT_RAYLEIGH = 0.02
 STEPS_PER_CONTACT = 200

@@ -45,7 +45,25 @@ def _prepare(args):
         overrides.append(f"outputs.max_output_bytes={args.max_output}")
     if getattr(args, "allow_long", False):
         overrides.append("allow_long_run=true")
-    return prepare(load_scene(args.scene, overrides), args.engine)
+    loaded = load_scene(args.scene, overrides)
+    _warn_stages(loaded.scene)
+    return prepare(loaded, args.engine)
+
+
+def _warn_stages(scene) -> None:
+    """Stage names that promise a psi target the stage does not hold (a warning; the scene stays valid)."""
+    from demdeck.physics import stage_target_warnings
+
+    for w in stage_target_warnings(scene):
+        print(f"demdeck: warning: {w}", file=sys.stderr)
+
+
+def _stage_targets(scene) -> list[dict]:
+    from demdeck.scene.model import PSI_PA
+
+    return [{"stage": st.name, "target_stress_pa": st.target_stress_pa,
+             "target_stress_psi": None if st.target_stress_pa is None else st.target_stress_pa / PSI_PA}
+            for st in scene.stages]
 
 
 def cmd_doctor(args) -> int:
@@ -64,10 +82,22 @@ def cmd_estimate(args) -> int:
 
     loaded = load_scene(args.scene, args.overrides)
     get(args.engine)
+    _warn_stages(loaded.scene)
     model = load_model(args.engine)
     est = estimate(loaded.scene, model)
-    problems = stability_problems(loaded.scene)
-    data = est.as_dict() | {"engine": args.engine, "problems": problems}
+    from demdeck.cost import insertion_forecast, insertion_problems
+
+    problems = stability_problems(loaded.scene) + insertion_problems(loaded.scene, args.engine)
+    targets = _stage_targets(loaded.scene)
+    ins = insertion_forecast(loaded.scene, args.engine)
+    data = est.as_dict() | {"engine": args.engine, "problems": problems, "stage_targets": targets,
+                            "particles_predicted": ins.predicted}
+    scaled = None
+    if args.ranks is not None:
+        from demdeck.cost import at_ranks
+
+        scaled = at_ranks(est, args.ranks, args.engine)
+        data["at_ranks"] = scaled.as_dict()
     if args.json:
         print(json.dumps(data, indent=2))
     else:
@@ -78,8 +108,15 @@ def cmd_estimate(args) -> int:
                              f"{est.steps_per_contact:.1f} steps per contact)"),
             ("Young's modulus used", f"{est.youngs_modulus_pa:.4g} Pa"),
             ("particles", f"{est.particles}"),
+            ("particles inserted", f"{ins.predicted} predicted" + (
+                f" ({ins.ratio:.3g} of the request, median of {ins.records} measured insertions at this "
+                f"volume fraction)" if ins.records else " (no measured insertion at this volume fraction yet)")),
             ("steps", f"{est.steps} ({', '.join(f'{k} {v}' for k, v in est.stage_steps)})"),
             ("phases", f"{est.loose_steps} loose (before the pack jams), {est.loaded_steps} loaded"),
+            ("stage targets", "; ".join(
+                f"{t['stage']} " + ("none (servo holds still)" if t["target_stress_pa"] is None else
+                                    f"{t['target_stress_pa']:.4g} Pa = {t['target_stress_psi']:.4g} psi")
+                for t in targets)),
             ("particle-steps", f"{est.particle_steps:.4g}"),
             ("predicted wall time", f"{est.predicted_wall_s:.3g} s on 1 core "
                                     f"({est.cost_per_particle_step_loose_s:.3g} s per loose and "
@@ -88,6 +125,16 @@ def cmd_estimate(args) -> int:
                                     + (f"fitted to {model.records} measured runs)" if model.records
                                        else "built-in default until a run is measured)")),
         ]
+        if scaled is not None:
+            rows += [
+                (f"memory at {scaled.ranks} ranks", f"{scaled.memory_bytes / 1e9:.3g} GB in all, "
+                                                    f"{scaled.memory_per_rank_bytes / 1e9:.3g} GB per rank "
+                                                    f"(a fixed part per rank and bytes per grain, measured)"),
+                (f"core-hours at {scaled.ranks} ranks", f"{scaled.core_hours:.3g} (parallel efficiency "
+                                                        f"{scaled.efficiency:.2f}: E = 1/(1 + alpha (n/N)^(-1/3)), "
+                                                        f"fitted to the measured 2-rank speed-up)"),
+                (f"wall time at {scaled.ranks} ranks", f"{scaled.wall_s:.3g} s = {scaled.wall_s / 3600:.3g} h"),
+            ]
         width = max(len(k) for k, _ in rows)
         for k, v in rows:
             print(f"{k:<{width}}  {v}")
@@ -112,17 +159,21 @@ def cmd_run(args) -> int:
     if args.np < 1:
         raise DemError(f"--np must be at least 1 (got {args.np})")
     prepared = _prepare(args)
-    from demdeck.tables import plateaus, render_markdown, stress_table, write_tables
+    from demdeck.analysis.response import finish_run
+    from demdeck.tables import render_markdown, stress_table, write_tables
 
     out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
     est = prepared.estimate
-    print(f"running {prepared.scene.name} ({prepared.scene_id}) on {prepared.engine}, {args.np} rank(s): "
-          f"~{est.particles} particles, {est.steps} steps, dt {est.dt_s:.3g} s", file=sys.stderr)
+    if not args.quiet:
+        print(f"running {prepared.scene.name} ({prepared.scene_id}) on {prepared.engine}, {args.np} rank(s): "
+              f"~{est.particles} particles, {est.steps} steps, dt {est.dt_s:.3g} s", file=sys.stderr)
     result = runner_for(prepared.engine).run(out, prepared, np=args.np, timeout_s=args.timeout)
+    notes: list[str] = []
     try:
         table = stress_table(out)
         write_tables(out, table)
         record_tables(out, table)  # result.json "tables": complete or not, rows, last step
+        notes = finish_run(out, table, result.status)  # response.csv, result.json answer, insertion
     except (DemError, OSError) as exc:  # OSError: a full disk while writing the tables
         record_tables(out, None, str(exc))
         if isinstance(exc, OSError):
@@ -132,47 +183,113 @@ def cmd_run(args) -> int:
         print(f"demdeck: no table from the partial outputs: {exc}", file=sys.stderr)
         table = None
     raise_for(result)
-    print(f"done in {result.wall_s:.1f} s; tables in {out}/stress.csv and stress.parquet", file=sys.stderr)
-    if table is not None and not args.quiet:
-        print(render_markdown(table, columns=RUN_COLUMNS))
-        print("\nPlateaus (each stage's held load, averaged over every step once the servo settled):\n")
-        print(render_markdown(plateaus(table), columns=PLATEAU_COLUMNS))
+    if not args.quiet:
+        print(f"done in {result.wall_s:.1f} s", file=sys.stderr)
+        if table is not None and args.table:
+            print(render_markdown(table, columns=RUN_COLUMNS))
+            print()
+        if table is not None:
+            _print_first_screen(out, table)
+    for note in notes:
+        print(f"demdeck: warning: {note}", file=sys.stderr)
     return 0
 
 
-#: What `demdeck run` prints; `demdeck table` prints every column.
+def _print_first_screen(out: Path, table) -> None:
+    """The plateaus and the response per stage (unsettled stages apart), and where the tables are."""
+    import pandas as pd
+
+    from demdeck.analysis.report import first_screen
+
+    resp = None
+    if (out / "response.csv").is_file():
+        try:
+            resp = pd.read_csv(out / "response.csv")
+        except (OSError, ValueError, pd.errors.EmptyDataError):
+            resp = None
+    print(first_screen(table, resp), end="")
+    print(f"\nStress table (every output step and wall): {out}/stress.csv and stress.parquet "
+          f"(`demdeck table {out}`, or `demdeck run --table`, prints it); response per stage: "
+          f"{out}/response.csv; report: `demdeck report {out}`")
+
+
+#: What `demdeck run --table` prints of the stress table; `demdeck table` prints every column.
 RUN_COLUMNS = ["step", "time_s", "stage", "wall", "mean_normal_stress_pa", "normal_stress_pa",
                "shear_stress_pa", "wall_position_m"]
-PLATEAU_COLUMNS = ["stage", "wall", "first_step", "last_step", "mean_normal_stress_pa",
-                   "mean_normal_stress_std_pa", "target_stress_pa", "relative_error"]
+
 
 
 def cmd_table(args) -> int:
-    from demdeck.tables import render_markdown, stress_table
+    """The stress table to stdout, or with --output to that file (written atomically) in any format.
 
-    table = stress_table(args.run_dir, dt_s=args.dt)
+    On a demdeck run directory that did not complete (no result.json: killed; or failed / timeout) one
+    sentence on stderr says so, and with --output a sidecar ``<output>.json`` records it (``complete``,
+    ``state``, ``last_step``, ``total_steps``): the table file itself stays plain CSV / Parquet."""
+    import io
+
+    from demdeck.errors import ParseError
+    from demdeck.fsutil import write_bytes_atomic, write_json_atomic
+    from demdeck.run.status import is_run_dir, run_state
+    from demdeck.tables import (PARTICLE_SCHEMA, NoWallOutputs, empty_table_note, particle_table,
+                                render_markdown, stress_table)
+
+    try:
+        table = stress_table(args.run_dir, dt_s=args.dt)
+        note = empty_table_note(table)
+        if note:
+            print(f"demdeck: warning: {note}", file=sys.stderr)
+    except NoWallOutputs as exc:  # a hand-written deck with primitive walls: table its particle dumps
+        try:
+            table = particle_table(args.run_dir, dt_s=args.dt)
+        except ParseError:
+            raise exc from None
+        print(f"demdeck: {exc}", file=sys.stderr)
+        print("demdeck: so this is the table of its particle dumps instead, one row per dump step:",
+              file=sys.stderr)
+        for name, text in PARTICLE_SCHEMA.items():
+            print(f"  {name}: {text}", file=sys.stderr)
+    state = None
+    if is_run_dir(args.run_dir):
+        last = int(table["step"].max()) if len(table) else None
+        state = run_state(args.run_dir, last)
+        if not state.complete:
+            print(f"demdeck: warning: run {args.run_dir} is incomplete, {state.detail}; the table ends at "
+                  f"step {last if last is not None else '(none)'} of {state.total_steps}", file=sys.stderr)
+    if args.format == "parquet" and args.output is None:
+        raise DemError("--format parquet needs --output FILE (Parquet is binary)")
     if args.format == "csv":
-        table.to_csv(sys.stdout, index=False)
+        text = table.to_csv(index=False)
     elif args.format == "markdown":
-        print(render_markdown(table))
-    else:
-        if args.output is None:
-            raise DemError("--format parquet needs --output FILE (Parquet is binary)")
-        import io
-
-        from demdeck.fsutil import write_bytes_atomic
-
+        text = render_markdown(table)
+        if state is not None and not state.complete:
+            text += f"\n_Incomplete run: {state.detail}._\n"
+    if args.output is None:
+        sys.stdout.write(text)
+        return 0
+    if args.format == "parquet":
         buf = io.BytesIO()
         table.to_parquet(buf, index=False)
-        write_bytes_atomic(Path(args.output), buf.getvalue())
-        print(f"wrote {args.output}", file=sys.stderr)
+        data = buf.getvalue()
+    else:
+        data = text.encode("utf-8")
+    out = Path(args.output)
+    write_bytes_atomic(out, data)
+    note = {"source": str(args.run_dir), "format": args.format, "rows": len(table),
+            "last_step": int(table["step"].max()) if len(table) else None,
+            "complete": None if state is None else state.complete,
+            "state": None if state is None else state.state,
+            "detail": None if state is None else state.detail,
+            "total_steps": None if state is None else state.total_steps}
+    write_json_atomic(out.with_name(out.name + ".json"), note)
+    print(f"wrote {out} ({len(table)} rows; {out.name}.json says whether the run was complete)", file=sys.stderr)
     return 0
 
 
 def cmd_positions(args) -> int:
     from demdeck.analysis.positions import write_positions
 
-    path = write_positions(args.run_dir, args.output, step=args.step, velocities=not args.at_rest)
+    path = write_positions(args.run_dir, args.output, step=args.step, velocities=not args.at_rest,
+                           pattern=args.pattern)
     print(f"wrote {path}: use it as insertion.positions_file to start either engine from this state",
           file=sys.stderr)
     return 0
@@ -189,6 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("estimate", help="T_R, Hertz time, dt, particles, steps and predicted cost")
     _scene_args(p)
     p.add_argument("--engine", default="liggghts")
+    p.add_argument("--ranks", type=int, default=None, metavar="N",
+                   help="also memory, core-hours and wall time on N MPI ranks (strong-scaling model)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_estimate)
 
@@ -202,13 +321,17 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "run":
             p.add_argument("--np", type=int, default=1, help="MPI ranks")
             p.add_argument("--timeout", type=float, default=None, help="stop the engine after this many seconds")
-            p.add_argument("--quiet", action="store_true", help="do not print the table")
+            p.add_argument("--quiet", action="store_true", help="print nothing but errors and warnings")
+            p.add_argument("--table", action="store_true",
+                           help="also print the whole stress table (every output step and wall)")
         p.set_defaults(func=func)
 
     p = sub.add_parser("table", help="stress-versus-step table of a run directory or a LIGGGHTS post/ folder")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--format", choices=("csv", "parquet", "markdown"), default="markdown")
-    p.add_argument("--output", type=Path, default=None, help="file for --format parquet")
+    p.add_argument("--output", type=Path, default=None,
+                   help="write the table to this file (any format; required for parquet) and a sidecar "
+                        "FILE.json saying whether the run was complete")
     p.add_argument("--dt", type=float, default=None, help="time step (s) when no log gives it")
     p.set_defaults(func=cmd_table)
 
@@ -218,11 +341,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", type=Path, required=True, help="CSV file to write")
     p.add_argument("--step", type=int, default=None, help="dump step to take (default: the last)")
     p.add_argument("--at-rest", action="store_true", help="drop the velocities: grains start at rest")
+    p.add_argument("--pattern", default=None, metavar="'post/NAME_*.vtk'",
+                   help="the particle dump series, relative to RUN_DIR (default: found by content)")
     p.set_defaults(func=cmd_positions)
     from demdeck.cli import analysis, sweep
+    from demdeck.lint import add_commands as add_lint_commands
 
     sweep.add_commands(sub)
     analysis.add_commands(sub)
+    add_lint_commands(sub)
     return ap
 
 

@@ -22,8 +22,10 @@ def _executor(args):
     from demdeck.sweep.slurm import SlurmExecutor
 
     if args.executor == "local":
+        if args.nodes != 1:
+            raise DemError("--nodes needs --executor slurm (a local pool runs on this machine only)")
         return LocalExecutor(jobs=args.jobs, np=args.np, progress=None if not args.no_progress else False)
-    return SlurmExecutor(np=args.np, jobs=args.jobs, partition=args.partition, time_limit=args.time_limit,
+    return SlurmExecutor(np=args.np, nodes=args.nodes, jobs=args.jobs, partition=args.partition, time_limit=args.time_limit,
                          account=args.account, extra_args=args.slurm_args, wait=not args.no_wait,
                          progress=None if not args.no_progress else False)
 
@@ -49,8 +51,10 @@ def cmd_sweep(args) -> int:
     executor = _executor(args)
     summary = sweep(study, args.out, executor, retry_failed=args.retry_failed, timeout_s=args.timeout, log=_log)
     done, failed, pending = summary.count("done"), summary.count("failed"), summary.count("pending")
-    running = summary.count("running")
-    _log(f"sweep {study.name}: {summary.total} cases: {done} done, {failed} failed, {running} running, "
+    running, unsettled = summary.count("running"), summary.count("unsettled")
+    _log(f"sweep {study.name}: {summary.total} cases: {done} done, "
+         + (f"{unsettled} unsettled (a stage ended before its servo settled: no answer), " if unsettled else "")
+         + f"{failed} failed, {running} running, "
          f"{pending} pending; ran {len(summary.ran)} in {summary.wall_s:.1f} s; results in {args.out}")
     if failed:
         first = next(s for s in summary.states.values() if s.state == "failed")
@@ -69,15 +73,32 @@ def _print_rows(header, rows) -> None:
 
 
 def cmd_status(args) -> int:
-    from demdeck.sweep.state import STATES, DriverLock, case_states, read_study_dir
+    from demdeck.run.status import is_run_dir, run_state
+    from demdeck.sweep.state import (
+        STATES,
+        STUDY_JSON,
+        DriverLock,
+        case_states,
+        read_json,
+        read_study_dir,
+    )
 
+    if not (Path(args.dir) / STUDY_JSON).is_file() and is_run_dir(args.dir):  # one run directory
+        st = run_state(args.dir)
+        result = read_json(Path(args.dir) / "result.json") or {}
+        unsettled = (f"; unsettled: loading stage(s) {', '.join(result.get('unsettled_stages') or [])} ended "
+                     f"before the servo settled (no answer)" if result.get("answer") == "unsettled" else "")
+        print(json.dumps(st.as_dict() | {"answer": result.get("answer")}, indent=2) if args.json
+              else f"{args.dir}: {st.detail}{unsettled}")
+        return 0
     data = read_study_dir(args.dir)
     states = case_states(args.dir)
     params = {c["case_id"]: c for c in data["cases"]}
     counts = {s: sum(1 for v in states.values() if v.state == s) for s in STATES}
     driver = DriverLock.holder(Path(args.dir))
     if args.json:
-        print(json.dumps({"study": data.get("name"), "counts": counts, "driver": driver,
+        shown = {k: v for k, v in counts.items() if k != "unsettled" or v}
+        print(json.dumps({"study": data.get("name"), "counts": shown, "driver": driver,
                           "cases": [{"case_id": k, "state": v.state, "detail": v.detail,
                                      "params": params[k]["params"]} for k, v in states.items()]}, indent=2))
         return 0
@@ -88,7 +109,7 @@ def cmd_status(args) -> int:
         label = ", ".join(f"{k}={_short(v)}" for k, v in params[cid]["params"].items())
         rows.append((cid, st.state, label, st.detail))
     _print_rows(("case", "state", "parameters", "detail"), rows)
-    print(f"{data.get('name')}: {len(states)} cases: " + ", ".join(f"{counts[s]} {s}" for s in STATES)
+    print(f"{data.get('name')}: {len(states)} cases: " + ", ".join(f"{counts[s]} {s}" for s in STATES if s != "unsettled" or counts[s])
           + (f"; a sweep is working on it (pid {driver.get('pid')}, {driver.get('executor')})" if driver else ""))
     return 0
 
@@ -97,8 +118,9 @@ def cmd_collect(args) -> int:
     from demdeck.sweep.collect import collect
 
     res = collect(args.dir)
-    print(f"collected {res.n_done} done case(s), {len(res.table)} rows: {res.parquet} and {res.csv}; "
-          f"one row per case in {res.cases_csv}")
+    print(f"collected {res.n_done} answered case(s), {len(res.table)} stress rows: {res.parquet} and {res.csv}; "
+          f"{len(res.response)} response rows (case x stage): {res.response_parquet} and {res.response_csv}; "
+          f"mean and spread over replicates: {res.stats_csv}; one row per case in {res.cases_csv}")
     if res.n_missing:
         _log(f"demdeck: {res.n_missing} case(s) not done are not in the table (`demdeck status {args.dir}`)")
     return 0
@@ -108,7 +130,7 @@ def cmd_report(args) -> int:
     from demdeck.analysis.report import write_report
 
     rep = write_report(args.dir, paraview=not args.no_paraview, fraction=args.fraction)
-    print(f"report: {rep.markdown} and {rep.html} ({len(rep.figures)} figures, {rep.n_done} done case(s)"
+    print(f"report: {rep.markdown} and {rep.html} ({len(rep.figures)} figures, {rep.n_done} answered case(s)"
           + (f", {rep.n_pvd} ParaView collections" if rep.n_pvd else "") + ")")
     return 0
 
@@ -130,6 +152,8 @@ def add_commands(sub) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the cases and their predicted cost; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no live progress line, one line per case")
     g = p.add_argument_group("slurm")
+    g.add_argument("--nodes", type=int, default=1,
+                   help="nodes per case: each case runs --np ranks on each of them (--nodes x --np ranks)")
     g.add_argument("--partition", default=None)
     g.add_argument("--time-limit", default=None, help="per case, as sbatch --time (e.g. 01:00:00)")
     g.add_argument("--account", default=None)
@@ -138,17 +162,20 @@ def add_commands(sub) -> None:
     g.add_argument("--no-wait", action="store_true", help="submit and return; `demdeck status` follows the jobs")
     p.set_defaults(func=cmd_sweep)
 
-    p = sub.add_parser("status", help="cases of a study directory: done, failed, running, pending")
+    p = sub.add_parser("status", help="cases of a study directory (done, failed, running, pending), or the "
+                                      "state of one run directory (completed, failed, interrupted, running)")
     p.add_argument("dir", type=Path)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_status)
 
-    p = sub.add_parser("collect", help="all cases' stress tables in one table (Parquet and CSV)")
+    p = sub.add_parser("collect", help="all cases' stress and response tables (Parquet and CSV) and the mean "
+                                       "and spread of the response over replicates")
     p.add_argument("dir", type=Path)
     p.set_defaults(func=cmd_collect)
 
-    p = sub.add_parser("report", help="Markdown and HTML report with figures, and ParaView collections")
-    p.add_argument("dir", type=Path)
+    p = sub.add_parser("report", help="Markdown and one self-contained HTML report with figures, and ParaView "
+                                      "collections, of a study directory or of one run directory")
+    p.add_argument("dir", type=Path, help="study directory (`demdeck sweep --out`) or run directory")
     p.add_argument("--fraction", type=float, default=0.5,
                    help="plateau window: the last FRACTION of each stage's rows (default 0.5)")
     p.add_argument("--no-paraview", action="store_true", help="do not write the .pvd collections")

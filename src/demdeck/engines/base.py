@@ -1,10 +1,68 @@
-"""What a scene asks of an engine, as capability names both backends share (each backend declares its
-own `CAPABILITIES` and may add engine-specific requirements on top of these)."""
+"""The Engine protocol: what every engine folder provides, and what the rest of demdeck may ask of it.
+
+An engine is two modules in `engines/<engine>/`:
+
+- `backend` (the `Backend` protocol): its `ENGINE` name and `CAPABILITIES`, `required_capabilities`
+  and `ensure_supported` (a scene it cannot express is refused with `UnsupportedFeature` naming what
+  it lacks), `check` (engine-specific stability limits, one sentence each) and the pure `compile`
+  (scene in, `Deck` with its `Manifest` out: no disk, no process).
+- `runner` (the `Runner` protocol): a launch `Profile` (executable, launcher and environment) for a
+  number of ranks, and `run`, the only code that starts the engine.
+
+Also here: the capability names both backends share (each backend declares its own `CAPABILITIES` and
+may add engine-specific requirements on top of these).
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
 from demdeck.scene.meshes import WallMesh
 from demdeck.scene.model import Scene
+
+if TYPE_CHECKING:
+    from demdeck.engines.deck import Deck
+    from demdeck.engines.prepare import Prepared
+    from demdeck.run.rundir import RunResult
+
+
+@runtime_checkable
+class Backend(Protocol):
+    ENGINE: str
+    CAPABILITIES: frozenset[str]
+
+    def required_capabilities(self, scene: Scene, meshes: list[WallMesh]) -> set[str]: ...
+
+    def ensure_supported(self, scene: Scene, meshes: list[WallMesh]) -> None: ...
+
+    def check(self, scene: Scene) -> list[str]: ...
+
+    def compile(self, scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck: ...
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How an engine is started: the launcher (empty for one rank: `mpirun -np R ...`), the engine's own
+    command line, and the environment it runs in."""
+
+    executable: list[str]
+    launcher: list[str] = field(default_factory=list)
+    env: dict[str, str] = field(default_factory=dict)
+
+    def command(self) -> list[str]:
+        return [*self.launcher, *self.executable]
+
+
+@runtime_checkable
+class Runner(Protocol):
+    engine: str
+
+    def profile(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> Profile: ...
+
+    def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
+            progress: bool | None = None) -> RunResult: ...
 
 
 def scene_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
@@ -21,3 +79,25 @@ def scene_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
     if scene.walls.servo is not None:
         caps.add("servo")
     return caps
+
+
+def stage_dumps(windows: list[dict], contact_columns: list[str]) -> tuple[dict[str, dict], list[dict]]:
+    """What both decks dump at the last step of each loading stage (a stage with a closure stress):
+    ({stage name: template context}, manifest `stage_dumps` entries). The dumps are written every
+    `last_step` steps while the stage runs, so only at its last step; a stage that starts at step 0 (where
+    a dump would also write) runs its first steps before the dumps are defined."""
+    from demdeck.engines.deck import Word
+
+    ctx, manifest = {}, []
+    for w in windows:
+        if w["target_stress_pa"] is None:
+            continue
+        name = w["name"]
+        particles, contacts = f"post/stage_{name}_particles.txt", f"post/stage_{name}_contacts.txt"
+        pre = w["steps"] - 1 if w["first_step"] == 0 else 0
+        ctx[name] = dict(step=w["last_step"], pre_steps=pre, last_steps=w["steps"] - pre,
+                         pid=Word(f"sp_{name}"), cid=Word(f"sc_{name}"),
+                         particles=Word(particles), contacts=Word(contacts))
+        manifest.append(dict(stage=name, step=w["last_step"], particles=particles, contacts=contacts,
+                             contact_columns=contact_columns))
+    return ctx, manifest

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import jinja2
 
+from demdeck.engines.manifest import Manifest
 from demdeck.errors import RenderError
 from demdeck.fsutil import data_dir
 
@@ -108,7 +109,7 @@ class Deck:
     engine: str
     main: str
     files: dict[str, str | bytes] = field(default_factory=dict)
-    manifest: dict = field(default_factory=dict)
+    manifest: Manifest | None = None
 
     def write(self, run_dir: Path) -> None:
         for name, content in self.files.items():

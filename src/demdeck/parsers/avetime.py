@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import bad_char, read_text, strict_float, strict_int
+from .common import bad_char, read_text, strict_float, strict_int
 
 __all__ = ["read_avetime"]
 

@@ -58,7 +58,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import BAD_TEXT_CHAR, INT_RE, is_float, nul_line, read_text, strict_float, strict_int
+from .common import BAD_TEXT_CHAR, INT_RE, is_float, nul_line, read_text, strict_float, strict_int
 
 __all__ = ["Log", "Message", "RunBlock", "TimestepSetting", "LostAtoms", "NanReport",
            "read_log", "read_thermo", "lost_atoms", "first_nan"]
@@ -163,7 +163,11 @@ def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
     inside a thermo block unless ``allow_truncated`` (then that line is dropped and ``truncated`` set).
     """
     path = Path(path)
-    text = read_text(path)
+    return parse_log(read_text(path), path, allow_truncated=allow_truncated)
+
+
+def parse_log(text: str, path: str | os.PathLike = "<log>", *, allow_truncated: bool = False) -> Log:
+    """:func:`read_log` on text already read (a screen capture the runner kept); `path` names it in errors."""
     zero_tail = False
     nul = nul_line(text)
     if nul is not None:

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
-from . import bad_char, read_text, series, step_from_name, strict_float
+from .common import bad_char, read_text, series, step_from_name, strict_float
 
 __all__ = ["StlWall", "read_stl", "wall_position", "wall_position_series", "validate_stl", "unit_axis"]
 
@@ -143,21 +143,26 @@ class StlWall:
     normal_coherence: float
 
 
-def read_stl(path: str | os.PathLike) -> StlWall:
-    """Read an STL dump with trimesh (validated against the file's own structure)."""
+def _trimesh(path: Path):
+    """The file as a trimesh mesh, unprocessed; ParseError if trimesh cannot read it."""
     import trimesh
 
-    path = Path(path)
-    tris = validate_stl(path)
     quiet = logging.getLogger("trimesh")
     level = quiet.level
     quiet.setLevel(logging.CRITICAL)  # trimesh logs a traceback before it raises on a damaged file
     try:
-        mesh = trimesh.load(path, file_type="stl", process=False, force="mesh")
+        return trimesh.load(path, file_type="stl", process=False, force="mesh")
     except Exception as e:  # trimesh raises various types on bad input
         raise ParseError(path, f"trimesh could not read the file: {e}") from None
     finally:
         quiet.setLevel(level)
+
+
+def read_stl(path: str | os.PathLike) -> StlWall:
+    """Read an STL dump with trimesh (validated against the file's own structure)."""
+    path = Path(path)
+    tris = validate_stl(path)
+    mesh = _trimesh(path)
     got = np.asarray(mesh.triangles, dtype=np.float64)
     if got.shape != tris.shape or not np.allclose(got, tris, rtol=1e-12, atol=0):
         raise ParseError(path, f"trimesh read {len(got)} facets that differ from the file's {len(tris)}")
@@ -211,3 +216,13 @@ def wall_position_series(files: str | list[tuple[int, Path]], base: str | os.Pat
     cols = ["step", "x_m", "y_m", "z_m", "area_m2", "n_facets"] + (["position_m"] if ax is not None else [])
     df = pd.DataFrame(rows, columns=cols)
     return df.astype({"step": np.int64, "n_facets": np.int64})
+
+
+def read_mesh_file(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, float]:
+    """A user's mesh (an STL a deck reads, not a dump): (lower bounds, upper bounds, area), read with
+    trimesh as the engine reads it (leniently: tutorials ship STLs without a final newline)."""
+    path = Path(path)
+    mesh = _trimesh(path)
+    if len(mesh.faces) == 0:
+        raise ParseError(path, "no triangles found")
+    return np.asarray(mesh.bounds[0]), np.asarray(mesh.bounds[1]), float(mesh.area)

@@ -4,7 +4,6 @@ time out, diagnose, and finish (result.json, cost record).
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -16,9 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from demdeck import cost
+from demdeck.engines.manifest import Manifest, load_manifest
 from demdeck.engines.prepare import Prepared
 from demdeck.errors import DemError, EngineNotFound
 from demdeck.run.rundir import SCREEN, RunResult, loading_axis, processor_grid
+from demdeck.run.status import clear_running, write_running
 from demdeck.run.salvage import LOW_SPACE_BYTES, _free_bytes, _release, _reserve_space, salvage
 
 _THERMO = re.compile(rb"^\s*(\d+)\s+(\d+)\s")  # thermo rows: step atoms ...
@@ -37,22 +38,36 @@ _DISK_FULL = re.compile(r"No space left on device|ENOSPC|Disk quota exceeded|EDQ
 
 
 def diagnose(text: str) -> str | None:
-    """The first reason in engine output that a run did not finish cleanly."""
-    for line in text.splitlines():
+    """The first reason in engine output that a run did not finish cleanly. The output is read by the log
+    parser (parsers.log: its ERROR lines, `lost_atoms` with the thermo drop's true counts, `first_nan`);
+    a capture the parser cannot read (a crash mid-row) is still searched for ERROR lines."""
+    from demdeck.errors import ParseError
+    from demdeck.parsers.log import first_nan, lost_atoms, parse_log
+
+    lines = text.splitlines()
+    for line in lines:
         if _DISK_FULL.search(line):
             return f"the disk filled up or a file reached its size limit: {line.strip()}"
-    for line in text.splitlines():
-        s = line.strip()
-        if s.startswith("ERROR"):
-            return s
-        if "Lost atoms" in s:
-            return f"atoms were lost: {s}"
-        if "Segmentation fault" in s or "signal 11" in s:
-            return f"the engine crashed: {s}"
-    for line in text.splitlines():
-        if _THERMO.match(line.encode()) and re.search(r"\b(nan|inf)\b", line, re.IGNORECASE):
-            return f"a thermo value became NaN or infinite (numerical blow-up): {line.strip()}"
-    for line in text.splitlines():
+    try:
+        log = parse_log(text, SCREEN, allow_truncated=True)
+    except ParseError:
+        log = None
+    lost = lost_atoms(log) if log is not None else None
+    errors = [m.text.strip() for m in log.errors] if log is not None else \
+        [s.strip() for s in lines if s.strip().startswith("ERROR")]
+    if errors:
+        return errors[0]  # LIGGGHTS' own words, "ERROR: Lost atoms ..." included
+    if lost is not None:  # no message: the thermo atoms column fell
+        where = f" at step {lost.step}" if lost.step is not None else ""
+        return f"atoms were lost{where} ({lost.original} -> {lost.current} in the thermo output)"
+    for line in lines:
+        if "Segmentation fault" in line or "signal 11" in line:
+            return f"the engine crashed: {line.strip()}"
+    nan = first_nan(log) if log is not None else None
+    if nan is not None:
+        return (f"a thermo value became NaN or infinite (numerical blow-up) at step {nan.step}: "
+                f"{', '.join(nan.columns)} ({lines[nan.line - 1].strip() if 0 < nan.line <= len(lines) else ''})")
+    for line in lines:
         if "PMIX ERROR" in line or "ORTE_ERROR" in line:  # e.g. under a small `ulimit -f`
             return f"the MPI runtime failed to start: {line.strip()}"
     return None
@@ -81,16 +96,16 @@ class _Progress:
 
 
 def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | None):
-    """What both runners do first: the manifest, the step total, the command with its processor grid,
-    and the progress line (on when stderr is a terminal, unless told)."""
-    manifest = json.loads((run_dir / "outputs.json").read_text())
-    total = int(manifest.get("total_steps", 0))
+    """What both runners do first: the manifest, the step total, the launch profile with its processor
+    grid, and the progress line (on when stderr is a terminal, unless told)."""
+    manifest = load_manifest(run_dir)
+    total = manifest.total_steps
     grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
     prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
-    return manifest, total, runner.command(run_dir, np, grid), prog
+    return manifest, total, runner.profile(run_dir, np, grid), prog
 
 
-def finish(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> RunResult:
+def finish(res: RunResult, run_dir: Path, manifest: Manifest, wall: float) -> RunResult:
     """What both runners do last: set aside cut outputs of an unfinished run, write result.json, record
     the cost of a completed one, and pass a Ctrl-C on."""
     if res.status != "completed":
@@ -103,7 +118,7 @@ def finish(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> RunRes
     return res
 
 
-def record_cost(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> None:
+def record_cost(res: RunResult, run_dir: Path, manifest: Manifest, wall: float) -> None:
     """Store what a completed run cost, phase by phase (cost.py), from its thermo `cpu` column and
     the servo wall's averaged stress; a run whose log or averages cannot be read is not recorded."""
     from demdeck.parsers.log import read_thermo
@@ -117,10 +132,9 @@ def record_cost(res: RunResult, run_dir: Path, manifest: dict, wall: float) -> N
         return
     if thermo is None or "cpu" not in thermo.columns:
         return
-    targets = [s["target_stress_pa"] for s in manifest.get("stages", []) if s.get("target_stress_pa")]
+    targets = [s.target_stress_pa for s in manifest.stages if s.target_stress_pa]
     threshold = cost.LOADED_FRACTION * min(targets) if targets and stress else None
-    cost.record_run(res.engine, wall, res.particles, cost.measure_phases(thermo, stress, threshold),
-                           res.np)
+    cost.record_run(res.engine, wall, res.particles, cost.measure_phases(thermo, stress, threshold), res.np)
 
 
 @dataclass
@@ -153,6 +167,7 @@ def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | No
         screen.close()
         _release(reserve)
         raise EngineNotFound(f"cannot start {what} ({exc})") from None
+    write_running(run_dir, proc.pid, cmd)  # .running.json: `demdeck status` tells running from killed
     timer = None
     timed_out = threading.Event()
     if timeout_s:
@@ -178,6 +193,7 @@ def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | No
         proc.wait()
         rc, status, reason = -signal.SIGINT, "interrupted", "interrupted by the user (Ctrl-C)"
     finally:
+        clear_running(run_dir)
         if timer:
             timer.cancel()
         try:

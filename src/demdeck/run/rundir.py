@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from demdeck import __version__
+from demdeck.engines.manifest import MANIFEST, load_manifest
 from demdeck.engines.prepare import Prepared
-from demdeck.errors import DemError, EngineFailed
+from demdeck.errors import DemError, EngineFailed, ParseError
 from demdeck.fsutil import write_json_atomic
 from demdeck.scene.model import AXES
 
@@ -35,7 +36,7 @@ def write_run_dir(prepared: Prepared, out: Path, *, overwrite: bool = False) -> 
         write_json_atomic(tmp / "scene.json", {"scene_id": prepared.scene_id, "engine": prepared.engine,
                                                "demdeck": __version__, "scene": scene,
                                                "estimate": prepared.estimate.as_dict()})
-        write_json_atomic(tmp / "outputs.json", prepared.deck.manifest)
+        write_json_atomic(tmp / MANIFEST, prepared.deck.manifest.as_json())
         if out.exists():
             shutil.rmtree(out)
         os.replace(tmp, out)
@@ -108,11 +109,10 @@ def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
     run_dir = Path(run_dir)
     try:
         result = json.loads((run_dir / RESULT).read_text())
-        manifest = json.loads((run_dir / "outputs.json").read_text())
-    except (OSError, ValueError):
+        manifest = load_manifest(run_dir)
+    except (OSError, ValueError, ParseError):
         return {}
-    every = int(manifest.get("output_every") or 0)
-    total = int(manifest.get("total_steps") or 0)
+    every, total = manifest.output_every, manifest.total_steps
     expected = total // every * every if every else total
     rows = 0 if table is None else len(table)
     last = None if table is None or not rows else int(table["step"].max())
@@ -122,8 +122,8 @@ def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
             "error": error}
     result["tables"] = note
     try:
-        write_json_atomic(run_dir / RESULT, result)
-    except OSError:  # a full disk: result.json keeps what the runner wrote
+        write_json_atomic(run_dir / RESULT, result, full_disk_fallback=True)
+    except OSError:  # a disk too full even in place: result.json keeps what the runner wrote
         pass
     return note
 

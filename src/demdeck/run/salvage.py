@@ -8,6 +8,7 @@ import shutil
 import signal
 from pathlib import Path
 
+from demdeck.engines.manifest import Manifest
 from demdeck.fsutil import write_bytes_atomic
 from demdeck.run.rundir import SCREEN
 
@@ -94,7 +95,7 @@ def disk_verdict(run_dir: Path, status: str, reason: str | None, write_error: OS
     return status, reason
 
 
-def salvage(run_dir: Path, manifest: dict) -> list[dict]:
+def salvage(run_dir: Path, manifest: Manifest) -> list[dict]:
     """After a run that did not complete: set aside what the kill (or a full disk) cut mid-write, so the
     tables are built from every intact output (and say, through result.json, that they are incomplete).
     Nothing is deleted: a cut last row of the averages file goes to post/damaged/<file>.tail, damaged
@@ -109,8 +110,7 @@ def salvage(run_dir: Path, manifest: dict) -> list[dict]:
     run_dir = Path(run_dir)
     damaged = run_dir / "post" / "damaged"
     out: list[dict] = []
-    av = manifest.get("averages") or {}
-    apath = run_dir / av["file"] if av.get("file") else None
+    apath = run_dir / manifest.averages.file if manifest.averages is not None else None
     if apath is not None and apath.is_file():
         data = apath.read_bytes()
         keep = data.rstrip(b"\0")
@@ -122,12 +122,12 @@ def salvage(run_dir: Path, manifest: dict) -> list[dict]:
             write_bytes_atomic(apath, keep)
             out.append({"file": str(apath.relative_to(run_dir)), "moved_to": str(tail.relative_to(run_dir)),
                         "reason": "last row cut off (the run was stopped while writing it)"})
-    for w in manifest.get("walls") or []:
-        for key, check in (("vtk_pattern", mesh_stress), ("stl_pattern", read_stl)):
-            if not w.get(key):
+    for w in manifest.walls:
+        for pattern, check in ((w.vtk_pattern, mesh_stress), (w.stl_pattern, read_stl)):
+            if not pattern:
                 continue
             try:
-                items = series(w[key], run_dir)
+                items = series(pattern, run_dir)
             except ParseError:
                 continue
             for _, last in reversed(items):  # the trailing damaged ones (a full disk leaves many)

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from demdeck.errors import SceneError
 from demdeck.fsutil import data_dir
 from demdeck.scene.model import POSITION_COLUMNS, MeshSpec, Scene
-from demdeck.scene.overrides import apply_override, parse_override
+from demdeck.scene.overrides import apply_setting, parse_override
 
 
 # ---------------------------------------------------------------- loading
@@ -55,8 +55,10 @@ def read_toml(path: Path, what: str = "scene file", error: type[Exception] = Sce
 def load_scene(path: str | Path, overrides: list[str] = ()) -> LoadedScene:
     path = Path(path)
     data, _ = read_toml(path)
-    for ov in overrides:
-        apply_override(data, *parse_override(ov))
+    parsed = [parse_override(ov) for ov in overrides]
+    explicit = {tuple(keys) for keys, _ in parsed}
+    for keys, value in parsed:  # one member of a one-of group replaces the inherited others
+        apply_setting(data, keys, value, explicit)
     base_dir = path.resolve().parent
     _expand_positions_file(data, base_dir)
     scene = scene_from_dict(data)
@@ -123,14 +125,59 @@ def _expand_positions_file(data: dict, base_dir: Path) -> None:
     ins["particles"] = rows
 
 
+def _known_fields(loc) -> list[str]:
+    """The field names of the scene model at `loc` (a pydantic error location, without its leaf)."""
+    import typing
+
+    model: typing.Any = Scene
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return []
+        todo, model = [fields[part].annotation], None
+        while todo and model is None:  # unwrap Optional[...], list[...], tuple[...], Annotated[...]
+            t = todo.pop(0)
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                model = t
+            else:
+                todo += list(typing.get_args(t))
+        if model is None:
+            return []
+    return list(getattr(model, "model_fields", {}))
+
+
+def _unknown_field(err: dict, errors: list[dict]) -> str:
+    """An unknown key, with difflib's closest known field and the required field it may stand for."""
+    import difflib
+
+    loc = tuple(err.get("loc", ()))
+    text = f"scene field '{_loc_text(loc)}' is not a known field"
+    close = difflib.get_close_matches(str(loc[-1]), _known_fields(loc[:-1]), n=1, cutoff=0.6) if loc else []
+    if not close:
+        return text + " (check its spelling)"
+    text += f"; did you mean '{close[0]}'?"
+    missing = [e for e in errors if e.get("type") == "missing" and tuple(e.get("loc", ()))[:-1] == loc[:-1]
+               and tuple(e.get("loc", ()))[-1:] == (close[0],)]
+    if missing:
+        text += f" ('{_loc_text(missing[0]['loc'])}' is required but missing)"
+    return text
+
+
 def _one_sentence(exc: ValidationError) -> str:
-    err = exc.errors(include_url=False)[0]
+    errors = exc.errors(include_url=False)
+    extra = [e for e in errors if e.get("type") == "extra_forbidden"]
+    if extra:  # a misspelt key also makes its real name "missing": name the key the user wrote
+        return _unknown_field(extra[0], errors)
+    err = errors[0]
     loc = _loc_text(err.get("loc", ()))
     msg = err.get("msg", "is invalid")
     msg = re.sub(r"^(Value error|Assertion failed), ", "", msg)
     kind = err.get("type", "")
-    if kind == "extra_forbidden":
-        return f"scene field '{loc}' is not a known field (check its spelling)"
+    if kind == "list_type" and isinstance(err.get("input"), (int, float, str)):
+        value = err["input"] if not isinstance(err["input"], str) else f'"{err["input"]}"'
+        return f"scene field '{loc}' must be a list: write [{value}] (with --set: '{loc}=[{value}]')"
     if kind == "missing":
         return f"scene field '{loc}' is required but missing"
     if kind == "literal_error":

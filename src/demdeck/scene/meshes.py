@@ -39,12 +39,16 @@ class WallMesh:
 
 
 def plate_extent(scene: Scene, axis: str) -> tuple[tuple[float, float], tuple[float, float]]:
-    """In-plane extent of a generated plate: between side planes where present, else the domain inset 1 %."""
+    """In-plane extent of a generated plate: between side planes where present, the whole box along a periodic
+    axis, else the domain inset 1 %."""
     i = AXES.index(axis)
     others = [j for j in range(3) if j != i]
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
     out = []
     for j in others:
+        if AXES[j] in scene.domain.periodic:  # a periodic axis: the plate spans the periodic box exactly
+            out.append((lo[j], hi[j]))
+            continue
         span = hi[j] - lo[j]
         a, b = lo[j] + 0.01 * span, hi[j] - 0.01 * span
         mid = 0.5 * (lo[j] + hi[j])

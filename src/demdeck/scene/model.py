@@ -131,12 +131,17 @@ class ParticlesSpec(Model):
 class DomainSpec(Model):
     lo_m: tuple[Length, Length, Length]
     hi_m: tuple[Length, Length, Length]
+    #: lateral axes with periodic boundaries (e.g. ["x", "y"]): no side walls along them, the platens span
+    #: the periodic box exactly (LIGGGHTS and LAMMPS `boundary p p f`). Empty = bounded (not in the id).
+    periodic: Annotated[list[Literal["x", "y", "z"]], Field(exclude_if=lambda v: not v)] = []
 
     @model_validator(mode="after")
     def _order(self):
         for i, ax in enumerate(AXES):
             if not self.hi_m[i] > self.lo_m[i]:
                 raise ValueError(f"domain.hi_m[{i}] ({ax}) must be above domain.lo_m[{i}]")
+        if len(set(self.periodic)) != len(self.periodic):
+            raise ValueError("domain.periodic names an axis twice")
         return self
 
     @property
@@ -146,7 +151,7 @@ class DomainSpec(Model):
 
 class TimestepSpec(Model):
     #: dt = rayleigh_fraction * T_R of the smallest particle (the accepted DEM rule of thumb:
-    #: 0.1-0.2 for dense packs; errors measured in ENGINES.md). At most 1: beyond it no run is stable.
+    #: 0.1-0.2 for dense packs; errors measured in docs/engines.md). At most 1: beyond it no run is stable.
     rayleigh_fraction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
     dt_s: Annotated[float, _bounded(0.0, 1.0, "s", lo_open=True)] | None = None
 
@@ -244,7 +249,7 @@ class InsertionSpec(Model):
     diameter_m, x_m, y_m, z_m and optionally vx_m_s, vy_m_s, vz_m_s, written e.g. by `demdeck positions`)."""
 
     volume_fraction: Annotated[float, _bounded(0.0, 0.5, "", lo_open=True)] | None = None
-    count: Annotated[int, _int_bounded(1, 10**8)] | None = None
+    count: Annotated[int, _int_bounded(1, 10**10)] | None = None
     particles: list[PlacedParticle] | None = None
     seed: Seed = 32452867
     #: insertion box; absent = the space between the walls
@@ -307,6 +312,21 @@ class OutputsSpec(Model):
     max_output_bytes: Annotated[int, _int_bounded(0, 10**15, " bytes")] = 2_000_000_000
 
 
+#: 2 lb/ft^2 in kg/m^2 (0.45359237 kg/lb, 0.09290304 m^2/ft^2): the areal proppant concentration at
+#: which API RP 19D / ISO 13503-5 conductivity tests report the pack width and k.w
+LB_FT2_KG_M2 = 0.45359237 / 0.09290304
+DEFAULT_AREAL_CONCENTRATION_KG_M2 = 2.0 * LB_FT2_KG_M2
+
+
+class ResponseSpec(Model):
+    """How the response table (analysis/response.py) reports a pack; changes no physics of the run."""
+
+    #: proppant mass per fracture face area at which the pack width w = C / (rho_s (1 - n)) and the
+    #: conductivity k.w are reported; default 2 lb/ft^2 = 9.765 kg/m^2 (the standard test loading)
+    areal_concentration_kg_m2: Annotated[float, _bounded(0.0, 1e4, "kg/m^2", lo_open=True)] = \
+        DEFAULT_AREAL_CONCENTRATION_KG_M2
+
+
 #: policy fields that change no physics, so not the scene id either
 NOT_IN_ID = {"allow_external_files": True, "allow_long_run": True, "outputs": {"max_output_bytes": True}}
 
@@ -324,6 +344,8 @@ class Scene(Model):
     gravity_m_s2: tuple[Accel, Accel, Accel] = (0.0, 0.0, -9.81)
     stages: list[StageSpec]
     outputs: OutputsSpec = OutputsSpec()
+    #: reporting choices of the response table (not in the scene id while default: no physics)
+    response: Annotated[ResponseSpec, Field(exclude_if=lambda v: v == ResponseSpec())] = ResponseSpec()
     #: mesh and positions files may lie outside the scene file's folder tree and the project only if
     #: this is true (a shared scene must not read what it likes). Not part of the scene id.
     allow_external_files: StrictBool = False
@@ -356,6 +378,14 @@ class Scene(Model):
                 raise ValueError(f"walls.servo.mesh '{servo.mesh}' must name one of walls.meshes")
         elif loaded:
             raise ValueError(f"stage '{loaded[0]}' sets a closure stress but the scene has no walls.servo")
+        for p in self.walls.planes:
+            if p.axis in self.domain.periodic:
+                raise ValueError(f"walls.planes '{p.name}' lies across the periodic axis {p.axis}; "
+                                 f"a periodic axis has no side walls (drop the plane or the axis)")
+        for m in self.walls.meshes:
+            if m.axis in self.domain.periodic:
+                raise ValueError(f"walls.meshes '{m.name}' is a platen across the periodic axis {m.axis}; "
+                                 f"the loading axis cannot be periodic")
         dmax = max(self.particles.diameters_m)
         if min(self.domain.size_m) < dmax:
             raise ValueError(f"domain must be at least one particle diameter ({dmax:g} m) across")

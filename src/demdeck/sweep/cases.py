@@ -55,6 +55,7 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
     from demdeck.engines.prepare import prepare
     from demdeck.run.rundir import record_tables, write_run_dir
     from demdeck.scene.load import LoadedScene, scene_from_dict
+    from demdeck.analysis.response import finish_run
     from demdeck.tables import stress_table, write_tables
 
     loaded = LoadedScene(scene=scene_from_dict(spec["scene"]), base_dir=Path(spec["base_dir"]))
@@ -73,7 +74,10 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
         out["tables"] = True
         out["table_rows"] = int(len(table))
         note = record_tables(case_dir, table)  # result.json "tables": complete or not
+        out["warnings"] = finish_run(case_dir, table, result.status)  # response.csv, answer, insertion
+        answer = (read_json(case_dir / "result.json") or {}).get("answer")
     except (DemError, OSError) as exc:  # OSError: a full disk while writing the tables
+        answer = None
         record_tables(case_dir, None, str(exc))
         if result.status == "completed":
             return out | {"state": "failed", "reason": f"the run completed but its tables failed: {exc}"}
@@ -83,4 +87,8 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
     if note and note.get("complete") is False:
         return out | {"state": "failed", "reason": f"the run completed but its table stops at step "
                                                     f"{note.get('last_step')} of {note.get('expected_last_step')}"}
+    if answer == "unsettled":
+        stages = (read_json(case_dir / "result.json") or {}).get("unsettled_stages") or []
+        return out | {"state": "unsettled", "unsettled_stages": stages,
+                      "reason": f"loading stage(s) {', '.join(stages)} ended before the servo settled"}
     return out | {"state": "done", "reason": None}

@@ -9,7 +9,9 @@ import sys
 import time
 from pathlib import Path
 
-from demdeck.sweep.state import CASES_DIR, read_json
+from demdeck.engines.manifest import load_manifest
+from demdeck.errors import ParseError
+from demdeck.sweep.state import CASES_DIR
 from demdeck.sweep.studyfile import Case
 
 
@@ -19,12 +21,13 @@ def current_step(case_dir: Path, _cache: dict = {}) -> tuple[int | None, int | N
     engines write one); None where not known yet."""
     manifest = _cache.get(case_dir)
     if manifest is None:
-        manifest = read_json(case_dir / "outputs.json")
-        if not isinstance(manifest, dict):
+        try:
+            manifest = load_manifest(case_dir)
+        except ParseError:  # not written yet (or not by demdeck)
             return None, None
         _cache[case_dir] = manifest
-    total = manifest.get("total_steps")
-    av = (manifest.get("averages") or {}).get("file")
+    total = manifest.total_steps
+    av = manifest.averages.file if manifest.averages is not None else None
     if not av:
         return None, total
     try:
@@ -44,12 +47,14 @@ def current_step(case_dir: Path, _cache: dict = {}) -> tuple[int | None, int | N
 
 class Progress:
     """Cases done of total and the running cases' steps: one refreshed line on a terminal, else a line
-    per finished case and a status line every 30 s."""
+    per finished case and a status line every 30 s; with ``enabled=False`` (``--no-progress``) only the
+    line per finished case."""
 
     def __init__(self, study_dir: Path, total: int, done_before: int, enabled: bool | None = None,
                  stream=None):
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if enabled is None else enabled
+        self.quiet = enabled is False  # --no-progress: one line per finished case, no status lines
         self.study_dir, self.total = study_dir, total
         self.done, self.failed = done_before, 0
         self.running: dict[str, str] = {}       # case id -> label
@@ -66,7 +71,8 @@ class Progress:
         self.done += ok
         self.failed += not ok
         wall = outcome.get("elapsed_s")
-        msg = (f"[{self.done + self.failed}/{self.total}] {'done  ' if ok else 'FAILED'} {case.case_id} "
+        label = "done  " if ok else ("UNSETTLED" if outcome.get("state") == "unsettled" else "FAILED")
+        msg = (f"[{self.done + self.failed}/{self.total}] {label} {case.case_id} "
                f"({case.label()})" + (f" in {wall:.1f} s" if isinstance(wall, (int, float)) else ""))
         if not ok:
             msg += f": {outcome.get('reason')}"
@@ -107,7 +113,7 @@ class Progress:
             self.stream.write("\r" + text + " " * max(0, self._width - len(text)))
             self.stream.flush()
             self._width = len(text)
-        elif self.running and now - self._last_line >= 30.0:
+        elif self.running and not self.quiet and now - self._last_line >= 30.0:
             self._last_line = now
             self.stream.write(self.line() + "\n")
             self.stream.flush()

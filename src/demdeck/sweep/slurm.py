@@ -1,6 +1,8 @@
 """**Slurm** (``SlurmExecutor``): the cases to run become one job array (``sbatch --array``, at most
 ``jobs`` tasks at a time when given), each task a case run with ``--ntasks R`` so that a case with
-``np`` = R > 1 is one MPI job of R ranks (mpirun inside the allocation). The submission (case list,
+``np`` = R > 1 is one MPI job of R ranks (mpirun inside the allocation); with ``nodes`` = N > 1 a case
+is N x R ranks on N nodes (``--nodes N --ntasks-per-node R``), the launcher told the allocation's hosts
+(run/allocation.py). The submission (case list,
 job script, task logs) lives in ``DIR/.slurm/<stamp>/``. The driver then polls ``squeue`` and the
 case files until every case is done, failed, or gone from the queue without a result (cancelled,
 out of time, node failure: left pending, resubmitted by the next ``sweep``). Re-running a sweep
@@ -38,13 +40,16 @@ def _which(name: str) -> str:
 class SlurmExecutor:
     name = "slurm"
 
-    def __init__(self, *, np: int = 1, jobs: int | None = None, partition: str | None = None,
+    def __init__(self, *, np: int = 1, nodes: int = 1, jobs: int | None = None, partition: str | None = None,
                  time_limit: str | None = None, account: str | None = None, extra_args: list[str] = (),
                  wait: bool = True, poll_s: float = 2.0, progress: bool | None = None, stream=None):
         if np < 1:
             raise DemError(f"--np must be at least 1 (got {np})")
         if jobs is not None and jobs < 1:
             raise DemError(f"--jobs must be at least 1 (got {jobs})")
+        if nodes < 1:
+            raise DemError(f"--nodes must be at least 1 (got {nodes})")
+        self.nodes = nodes
         self.np, self.jobs, self.partition, self.time_limit, self.account = np, jobs, partition, time_limit, account
         self.extra_args = list(extra_args)
         self.wait, self.poll_s, self.progress, self.stream = wait, poll_s, progress, stream
@@ -52,12 +57,21 @@ class SlurmExecutor:
 
     def describe(self) -> str:
         where = f"partition {self.partition}" if self.partition else "default partition"
+        if self.nodes > 1:
+            return (f"Slurm job array on the {where}, {self.ranks} ranks per case ({self.np} on each of "
+                    f"{self.nodes} nodes)")
         return f"Slurm job array on the {where}, {self.np} rank(s) per case"
+
+    @property
+    def ranks(self) -> int:
+        """Ranks of one case: --np on each of --nodes nodes."""
+        return self.np * self.nodes
 
     def sbatch_command(self, sub_dir: Path, n: int, study_name: str) -> list[str]:
         array = f"0-{n - 1}" + (f"%{self.jobs}" if self.jobs else "")
         cmd = [_which("sbatch"), "--parsable", f"--job-name=demdeck-{study_name}", f"--array={array}",
-               f"--ntasks={self.np}", "--cpus-per-task=1", "--nodes=1", f"--output={sub_dir}/task-%a.out",
+               f"--nodes={self.nodes}", f"--ntasks-per-node={self.np}", f"--ntasks={self.ranks}",
+               "--cpus-per-task=1", f"--output={sub_dir}/task-%a.out",
                f"--chdir={sub_dir.parent.parent}"]
         if self.partition:
             cmd.append(f"--partition={self.partition}")
@@ -67,8 +81,32 @@ class SlurmExecutor:
             cmd.append(f"--account={self.account}")
         return cmd + self.extra_args + [str(sub_dir / "job.sh")]
 
+    def partition_nodes(self) -> int | None:
+        """Nodes of the partition the cases go to (sinfo), None where sinfo cannot tell."""
+        exe = shutil.which("sinfo")
+        if exe is None:
+            return None
+        cmd = [exe, "-h", "-o", "%D %P"] + ([f"--partition={self.partition}"] if self.partition else [])
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        rows = [line.split() for line in proc.stdout.splitlines() if line.strip()]
+        if proc.returncode != 0 or not rows:
+            return None
+        if not self.partition:  # the default partition is marked with a '*'
+            rows = [r for r in rows if r[-1].endswith("*")] or rows[:1]
+        return sum(int(r[0]) for r in rows if r[0].isdigit()) or None
+
     def submit(self, study_dir: Path, cases: list[Case], timeouts: dict[str, float | None]) -> str:
         from demdeck.fsutil import write_bytes_atomic, write_json_atomic
+
+        if self.nodes > 1:  # Slurm would accept the array and leave it pending for ever
+            have = self.partition_nodes()
+            if have is not None and self.nodes > have:
+                where = f"partition {self.partition}" if self.partition else "the default partition"
+                raise ExecutorError(f"--nodes {self.nodes} asks for more nodes than {where} has ({have}): the "
+                                    f"job array would wait for ever; ask for at most {have}")
 
         stamp = time.strftime("%Y%m%d-%H%M%S") + f"-{os.getpid()}"
         sub_dir = study_dir / SLURM_DIR / stamp
@@ -78,7 +116,7 @@ class SlurmExecutor:
         study = read_json(study_dir / "study.json") or {}
         script = (f"#!/bin/bash\n# demdeck study {study.get('name', '')}: one case per array task\n"
                   f"exec {shlex.quote(sys.executable)} -m demdeck.sweep.worker slurm-task "
-                  f"{shlex.quote(str(study_dir))} {shlex.quote(str(sub_dir / 'cases.txt'))} --np {self.np}\n")
+                  f"{shlex.quote(str(study_dir))} {shlex.quote(str(sub_dir / 'cases.txt'))} --np {self.ranks}\n")
         (sub_dir / "job.sh").write_text(script)
         (sub_dir / "job.sh").chmod(0o755)
         cmd = self.sbatch_command(sub_dir, len(cases), study.get("name", "study"))
@@ -93,7 +131,8 @@ class SlurmExecutor:
             raise ExecutorError(f"sbatch refused the job array: {msg}")
         job_id = proc.stdout.strip().split(";")[0]
         write_json_atomic(sub_dir / "submission.json", {
-            "job_id": job_id, "cases": [c.case_id for c in cases], "np": self.np, "submitted": time.time(),
+            "job_id": job_id, "cases": [c.case_id for c in cases], "np": self.ranks, "nodes": self.nodes,
+            "submitted": time.time(),
             "command": cmd})
         return job_id
 
@@ -136,7 +175,7 @@ class SlurmExecutor:
                 for cid, st in states.items():
                     if cid in finished:
                         continue
-                    if st.state in ("done", "failed"):
+                    if st.state in ("done", "unsettled", "failed"):
                         finished.add(cid)
                         ran.append(cid)
                         prog.running.pop(cid, None)

@@ -46,7 +46,10 @@ CASES_DIR = "cases"
 SPECS_DIR = "specs"
 RUNNING_DIR = ".running"
 LOCK_FILE = ".sweep.lock"
-STATES = ("done", "failed", "running", "pending")
+#: "unsettled": the case ran to its end but a loading stage ended before its servo settled (no answer)
+STATES = ("done", "unsettled", "failed", "running", "pending")
+#: states of a case that has finished (never run again unless retried)
+FINISHED = ("done", "unsettled", "failed")
 
 
 # ---------------------------------------------------------------- study directory
@@ -260,7 +263,7 @@ def case_states(study_dir: str | Path, case_ids: list[str] | None = None, *,
     records = {}
     for cid in case_ids:
         outcome = read_json(study_dir / CASES_DIR / cid / CASE_JSON)
-        if isinstance(outcome, dict) and outcome.get("state") in ("done", "failed"):
+        if isinstance(outcome, dict) and outcome.get("state") in FINISHED:
             out[cid] = CaseState(cid, outcome["state"], outcome.get("reason") or "", outcome)
             continue
         rec = read_json(study_dir / RUNNING_DIR / f"{cid}.json")

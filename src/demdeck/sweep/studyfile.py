@@ -1,49 +1,9 @@
 """Studies: a base scene and sweep axes, expanded into cases that run in directories named by scene id.
 
-Study file (TOML). A study file is not a scene: it has a top-level ``[sweep]`` table (possibly empty),
-which is also how ``scripts/regen_golden.py`` tells the two apart::
-
-    name = "proppant_sweep"                 # optional; default: the file's stem
-    description = "..."                     # optional, one line
-    base = "proppant_compression.toml"      # base scene file, relative to this file (or [scene] below)
-    engine = "liggghts"                     # default engine of every case (liggghts | lammps)
-    unset = ["particles.fractions"]         # dotted paths removed from the base before anything else
-
-    [scene]                                 # with `base`: merged into the base scene, table by table
-    outputs.mesh_vtk_every_steps = 2000     # (TOML dotted keys nest); without `base`: the whole scene
-
-    [sweep]                                 # axes: dotted path -> list of values; cartesian product
-    "material.proppant" = ["silica_sand", "resin_coated", "ceramic"]
-    "particles.diameters_m" = [[0.0003], [0.0004], [0.0005]]
-    "timestep.rayleigh_fraction" = [0.1, 0.2]   # the timestep-fraction axis is an ordinary path
-    engine = ["liggghts", "lammps"]             # the engine axis (not a scene path)
-
-    [[cases]]                               # optional explicit cases, added after the product
-    "material.proppant" = "ceramic"         # dotted paths -> one value each, applied to the base
-    "particles.diameters_m" = [0.0006]
-    engine = "lammps"                       # optional; and `timeout_s`, this case's own time limit
-
-    [run]
-    timeout_s = 600                         # per case (the CLI's --timeout replaces it)
-
-    [slurm]                                 # used by --executor slurm only
-    partition = "demdeck"
-    time_limit = "01:00:00"
-    extra_args = ["--qos=normal"]           # passed to sbatch as they are
-
-The base is changed in this order: ``unset``, the ``[scene]`` merge, the CLI's ``--set``, then each
-case's axis values or case entries (these two with the scene module's ``--set`` machinery,
-``apply_override``). Two rules make sweeping over one member of a one-of group work on any base: setting ``timestep.rayleigh_fraction``
-drops an inherited ``timestep.dt_s`` (and the other way round), setting one of ``insertion.
-volume_fraction | count | particles | positions_file`` drops the others; and setting
-``particles.diameters_m`` to a single diameter drops inherited ``particles.fractions`` of another length
-(a single diameter needs none). Relative paths inside the scene (mesh files, positions files) are read
-from the base scene's folder (the study file's folder without ``base``).
-
-Every case is validated (the scene model and the backend's checks) when the study is loaded, and every
-case about to run is compiled before the first one starts: a study with an invalid case is refused as a
-whole, naming the case. A case's identity is ``<scene id>-<engine>``; the
-number of MPI ranks and the time limit are not part of it.
+The study-file format (``name``, ``base``, ``engine``, ``unset``, ``replicates``, ``[scene]``, ``[sweep]``,
+``[[cases]]``, ``[run]``, ``[slurm]``), the order in which the base is changed, the one-of rules and the
+replicates over insertion seeds are documented in ``docs/studies.md``. A study file is told from a scene by its top-level ``[sweep]`` table; a case's
+identity is ``<scene id>-<engine>``.
 """
 
 from __future__ import annotations
@@ -60,17 +20,21 @@ import tomllib
 
 from demdeck import __version__
 from demdeck.errors import DemError, SceneError, StudyError
+from demdeck.scene.overrides import EXCLUSIVE  # noqa: F401 (the one-of groups, shared with --set)
 
-STUDY_KEYS = ("name", "description", "base", "engine", "unset", "scene", "sweep", "cases", "run", "slurm")
+STUDY_KEYS = ("name", "description", "base", "engine", "unset", "replicates", "scene", "sweep", "cases", "run",
+              "slurm")
 CASE_OPTION_KEYS = ("engine", "timeout_s")
 RUN_KEYS = ("timeout_s",)
 SLURM_KEYS = ("partition", "time_limit", "account", "extra_args")
 MAX_CASES = 10000
-#: one-of groups in the scene: setting one member drops the others inherited from the base
-EXCLUSIVE = {
-    ("timestep",): {"rayleigh_fraction", "dt_s"},
-    ("insertion",): {"volume_fraction", "count", "particles", "positions_file"},
-}
+#: the parameter column of a replicated case (0 .. replicates - 1); not a scene path
+REPLICATE = "replicate"
+#: replicate k inserts with seed `insertion.seed + REPLICATE_SEED_STRIDE * k`: the engines derive several
+#: prime seeds upward from the one seed (LIGGGHTS: the next primes above it), so neighbouring seeds
+#: would share streams; a stride of 1000 keeps every replicate's primes apart
+REPLICATE_SEED_STRIDE = 1000
+MAX_REPLICATES = 1000
 
 
 # ---------------------------------------------------------------- model
@@ -188,24 +152,12 @@ def _get(data: dict, path: list[str]):
 
 
 def apply_setting(data: dict, path: list[str], value: Any, explicit: set[tuple[str, ...]] = frozenset()) -> None:
-    """`apply_override` plus the one-of rules of the module docstring. `explicit`: the paths the same
-    case sets itself (an inherited member of a group is dropped, one the case sets is kept)."""
-    from demdeck.scene.overrides import apply_override
+    """`apply_override` plus the one-of rules of the module docstring (demdeck.scene.overrides.apply_setting,
+    the same rules `--set` follows). `explicit`: the paths the same case sets itself (an inherited member
+    of a group is dropped, one the case sets is kept)."""
+    from demdeck.scene.overrides import apply_setting as _apply
 
-    parent, leaf = tuple(path[:-1]), path[-1]
-    group = EXCLUSIVE.get(parent)
-    if group and leaf in group:
-        node = _get(data, list(parent))
-        if isinstance(node, dict):
-            for other in group - {leaf}:
-                if (*parent, other) not in explicit:
-                    node.pop(other, None)
-    if tuple(path) == ("particles", "diameters_m") and isinstance(value, list) and len(value) == 1:
-        node = _get(data, ["particles"])
-        if (isinstance(node, dict) and ("particles", "fractions") not in explicit
-                and isinstance(node.get("fractions"), list) and len(node["fractions"]) != 1):
-            node.pop("fractions")
-    apply_override(data, list(path), copy.deepcopy(value))
+    _apply(data, list(path), value, explicit)
 
 
 def load_study(path: str | Path, overrides: list[str] = (), engine: str | None = None) -> Study:
@@ -308,6 +260,7 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
         settings.append(entry)
     if not settings:
         settings = [{}]  # an empty sweep: the base scene alone
+    settings = _replicate(settings, data.get("replicates", 1), base)
     if len(settings) > MAX_CASES:
         raise StudyError(f"the study has {len(settings)} cases; at most {MAX_CASES} are allowed")
 
@@ -318,7 +271,7 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
         scene_data = copy.deepcopy(base)
         paths = {tuple(k.split(".")) for k in s if k not in CASE_OPTION_KEYS}
         for k, v in s.items():
-            if k in CASE_OPTION_KEYS:
+            if k in CASE_OPTION_KEYS or k == REPLICATE:
                 continue
             try:
                 apply_setting(scene_data, k.split("."), v, paths)
@@ -345,6 +298,36 @@ def load_study(path: str | Path, overrides: list[str] = (), engine: str | None =
                           predicted_wall_s=est.predicted_wall_s))
     return Study(name=name, description=description, path=path.resolve(), text=text, axes=axes,
                  cases=tuple(cases), timeout_s=timeout, slurm=dict(slurm))
+
+
+def _replicate(settings: list[dict], n, base: dict) -> list[dict]:
+    """Each setting `n` times over insertion seeds: replicate k (0 .. n-1) sets `insertion.seed` to the
+    case's own seed (its setting, else the base's, else the scene default) + REPLICATE_SEED_STRIDE x k,
+    and records k as the parameter `replicate`. Replicate 0 is the unreplicated case (same scene id)."""
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_REPLICATES:
+        raise StudyError(f"study field 'replicates' must be a whole number from 1 to {MAX_REPLICATES} "
+                         f"(got {n!r})")
+    if n == 1:
+        return settings
+    from demdeck.scene.model import InsertionSpec
+
+    out = []
+    for s in settings:
+        ins = _get(base, ["insertion"]) or {}
+        placed = [k for k in ("particles", "positions_file") if s.get(f"insertion.{k}") is not None
+                  or (ins.get(k) is not None and not any(s.get(f"insertion.{o}") is not None
+                                                         for o in ("volume_fraction", "count")))]
+        if placed:
+            raise StudyError(f"replicates = {n} repeat a case over insertion seeds, but a case places its "
+                             f"grains explicitly (insertion.{placed[0]}): there is no seed to vary")
+        seed0 = s.get("insertion.seed", ins.get("seed", InsertionSpec.model_fields["seed"].default))
+        if isinstance(seed0, bool) or not isinstance(seed0, int):
+            raise StudyError(f"insertion.seed must be a whole number to replicate over (got {seed0!r})")
+        for k in range(n):
+            out.append(s | {"insertion.seed": seed0 + REPLICATE_SEED_STRIDE * k, REPLICATE: k})
+    if len(out) > MAX_CASES:
+        raise StudyError(f"the study has {len(out)} cases with its replicates; at most {MAX_CASES} are allowed")
+    return out
 
 
 def _check(loaded, engine: str):

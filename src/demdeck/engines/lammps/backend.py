@@ -1,6 +1,6 @@
 """LAMMPS backend (the PyPI wheel's `lammps` module): `check(scene)` and a pure `compile(scene, meshes)`.
 
-The same scenes as LIGGGHTS, the same force law, the same outputs (ENGINES.md):
+The same scenes as LIGGGHTS, the same force law, the same outputs (docs/engines.md):
 
 - Contact: `pair_style granular` with `hertz/material E e nu tangential mindlin NULL x_t mu damping
   coeff_restitution` is LIGGGHTS' hertz/history; x_t = sqrt(2(1-nu)/(2-nu)) gives its tangential
@@ -28,8 +28,9 @@ import numpy as np
 import trimesh
 
 from demdeck import __version__, physics
-from demdeck.engines.base import scene_capabilities
+from demdeck.engines.base import scene_capabilities, stage_dumps
 from demdeck.engines.deck import Deck, Section, Word, Words, environment, num, render
+from demdeck.engines.manifest import VERSION, Manifest
 from demdeck.errors import UnsupportedFeature
 from demdeck.scene.insertion import MAX_ATTEMPTS, random_positions
 from demdeck.scene.materials import Material
@@ -282,8 +283,10 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                               columns=["id", "type", "x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz",
                                        "omegax", "omegay", "omegaz", "radius"])
     skipped = not_written(scene)
+    windows = physics.stage_windows(scene, dt)
+    stage_ctx, stage_dump_manifest = stage_dumps(windows, ["id1", "id2", "fn"])
     sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps,
-                           skipped=[Word(s) for s in skipped]))
+                           skipped=[Word(s) for s in skipped], stage_dumps=bool(stage_ctx)))
     if out.particles_text_every_steps:
         sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
@@ -295,31 +298,33 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                                displacement=Word(f"servo_{servo_mesh.name}_disp"),
                                stopped=Section(_servo_stage(env, servo_ctx, None)), **servo_ctx))
 
-    windows = physics.stage_windows(scene, dt)
     for w in windows:
         target = (physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"])
                   if servo_mesh is not None else None)
         law = None if servo_ctx is None else Section(_servo_stage(env, servo_ctx, target))
-        sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target, servo=law))
+        sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target, servo=law,
+                               dump=stage_ctx.get(w["name"])))
     stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
     step = windows[-1]["last_step"]
 
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
     text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
                   scene_id=Word(scene_id), domain=[v for pair_ in zip(lo, hi) for v in pair_],
+                  boundary=[Word("p" if a in scene.domain.periodic else "m") for a in AXES],
                   n_types=1, skin=physics.neighbor_skin(scene),
                   sections=[Section(s) for s in sections])
     walls_manifest = [dict(name=m.name, kind="servo" if m is servo_mesh else "mesh", area_m2=m.area_m2,
                            inward_normal=list(m.inward_normal), vtk_pattern=None, stl_pattern=None)
                       for m in meshes]
-    manifest = dict(engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step,
+    manifest = dict(version=VERSION, engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step,
                     walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
-                    stages=stage_manifest, particle_dumps=particle_dumps, not_written=skipped)
+                    stages=stage_manifest, particle_dumps=particle_dumps, not_written=skipped,
+                    stage_dumps=stage_dump_manifest, periodic=list(scene.domain.periodic))
     if out.particles_text_every_steps:
         manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text, **files}
-    return Deck(engine=ENGINE, main="in.deck", files=files, manifest=manifest)
+    return Deck(engine=ENGINE, main="in.deck", files=files, manifest=Manifest.model_validate(manifest))
 
 
 def _data_file(scene: Scene, rows: list[tuple], density: float, velocities: bool) -> str:

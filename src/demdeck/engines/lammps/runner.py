@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 
 from demdeck.engines.lammps.child import LOG, STATUS
+from demdeck.engines.base import Profile
+from demdeck.run.allocation import host_arguments
 from demdeck.engines.prepare import Prepared
 from demdeck.errors import EngineNotFound
 from demdeck.run.process import _tail, begin, diagnose, finish, stream
@@ -49,23 +51,23 @@ def _signal_name(rc: int) -> str:
 class LammpsRunner:
     engine = "lammps"
 
-    def command(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> list[str]:
+    def profile(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> Profile:
         cmd = [sys.executable, "-m", "demdeck.engines.lammps.child", str(Path(run_dir).resolve()),
                "--grid", *map(str, grid)]
-        if np > 1:
-            cmd = [mpiexec(), "-n", str(np)] + cmd
-        return cmd
+        env = dict(os.environ)
+        env.setdefault("OMP_NUM_THREADS", "1")
+        env["PYTHONUNBUFFERED"] = "1"
+        launcher = [mpiexec(), "-n", str(np), *host_arguments("-hosts", np)] if np > 1 else []
+        return Profile(cmd, launcher, env)
 
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
             progress: bool | None = None) -> RunResult:
         run_dir = Path(run_dir)
-        manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
+        manifest, total, profile, prog = begin(self, run_dir, prepared, np, progress)
+        cmd = profile.command()
         status_file = run_dir / STATUS
         status_file.unlink(missing_ok=True)
-        env = dict(os.environ)
-        env.setdefault("OMP_NUM_THREADS", "1")
-        env["PYTHONUNBUFFERED"] = "1"
-        run = stream(cmd, run_dir, prog, timeout_s, what="the LAMMPS child process", env=env)
+        run = stream(cmd, run_dir, prog, timeout_s, what="the LAMMPS child process", env=profile.env)
         rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
                                                         run.write_error, run.wall_s)
         child = {}

@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 
 from demdeck import __version__, physics
-from demdeck.engines.base import scene_capabilities
+from demdeck.engines.base import scene_capabilities, stage_dumps
 from demdeck.engines.deck import Deck, Section, Word, Words, environment, render
+from demdeck.engines.manifest import VERSION, Manifest
 from demdeck.errors import UnsupportedFeature
 from demdeck.scene.meshes import WallMesh
 from demdeck.scene.model import AXES, Scene
@@ -22,7 +23,7 @@ PARTICLE_TYPE, WALL_TYPE, PLANE_TYPE = 1, 2, 3
 CAPABILITIES = frozenset({"hertz", "hooke", "history", "no_history", "rolling_friction", "cohesion",
                           "planes", "mesh_walls", "nonplanar_mesh", "servo", "vtk_dumps", "stl_dumps"})
 
-#: LIGGGHTS 3.8 sanity limits (ENGINES.md): E >= 5e6 Pa; above 1e9 Pa needs `hard_particles yes`.
+#: LIGGGHTS 3.8 sanity limits (docs/engines.md): E >= 5e6 Pa; above 1e9 Pa needs `hard_particles yes`.
 MIN_YOUNGS_PA = 5e6
 HARD_PARTICLES_ABOVE_PA = 1e9
 
@@ -151,17 +152,19 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                           args=[Word(w) for w in ("id", "type", "x", "y", "z", "vx", "vy", "vz",
                                                   "fx", "fy", "fz", "omegax", "omegay", "omegaz", "radius")],
                           binary=True))
-    sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps))
+    windows = physics.stage_windows(scene, dt)
+    stage_ctx, stage_dump_manifest = stage_dumps(windows, ["id1", "id2", "fnx", "fny", "fnz"])
+    sections.append(render(env, "outputs.j2", every=out.every_steps, columns=columns, dumps=dumps,
+                           stage_dumps=bool(stage_ctx)))
     if out.particles_text_every_steps:
         sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
 
     servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
     servo_mesh = next((m for m in meshes if servo is not None and m.name == servo.mesh), None)
-    windows = physics.stage_windows(scene, dt)
     for w in windows:
         target = physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
         sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target,
-                               servo=servo_id))
+                               servo=servo_id, dump=stage_ctx.get(w["name"])))
     stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
     step = windows[-1]["last_step"]
 
@@ -169,15 +172,17 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
                   scene_id=Word(scene_id), hard_particles=max(part.youngs_modulus_pa, wall.youngs_modulus_pa)
                   > HARD_PARTICLES_ABOVE_PA, domain=[v for pair in zip(lo, hi) for v in pair],
+                  boundary=[Word("p" if a in scene.domain.periodic else "m") for a in AXES],
                   n_types=nt, skin=physics.neighbor_skin(scene), sections=[Section(s) for s in sections])
-    manifest = dict(engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
+    manifest = dict(version=VERSION, engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
-                    stages=stage_manifest)
+                    stages=stage_manifest, stage_dumps=stage_dump_manifest,
+                    periodic=list(scene.domain.periodic))
     if out.particles_text_every_steps:
         manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text}
     files.update({f"meshes/{m.name}.stl": m.stl for m in meshes})
-    return Deck(engine=ENGINE, main="in.deck", files=files, manifest=manifest)
+    return Deck(engine=ENGINE, main="in.deck", files=files, manifest=Manifest.model_validate(manifest))
 
 
 def _insertion(env, scene: Scene, density: float) -> str:

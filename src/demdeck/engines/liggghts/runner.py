@@ -14,6 +14,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from demdeck.engines.base import Profile
+from demdeck.run.allocation import host_arguments
 from demdeck.engines.prepare import Prepared
 from demdeck.errors import EngineNotFound
 from demdeck.run.process import _tail, begin, diagnose, finish, stream
@@ -66,28 +68,29 @@ def liggghts_version() -> str | None:
 class LiggghtsRunner:
     engine = "liggghts"
 
-    def command(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> list[str]:
-        exe = liggghts_binary()
-        cmd = [exe, "-in", "in.deck", "-log", LOG]
+    def profile(self, run_dir: Path, np: int, grid: tuple[int, int, int]) -> Profile:
+        cmd = [liggghts_binary(), "-in", "in.deck", "-log", LOG]
         for name, n in zip(("px", "py", "pz"), grid):
             cmd += ["-var", name, str(n)]
-        if np > 1:
-            launcher = [openmpi_launcher(), "-np", str(np)]
-            if hasattr(os, "geteuid") and os.geteuid() == 0:
-                launcher.insert(1, "--allow-run-as-root")
-            if np > (os.cpu_count() or 1):
-                launcher.insert(1, "--oversubscribe")
-            cmd = launcher + cmd
         # line-buffered stdout: live progress, and the last lines survive an MPI abort
         stdbuf = shutil.which("stdbuf")
-        return ([stdbuf, "-oL"] if stdbuf else []) + cmd
+        launcher = [stdbuf, "-oL"] if stdbuf else []
+        if np > 1:
+            mpi = [openmpi_launcher(), "-np", str(np), *host_arguments("--host", np)]
+            if hasattr(os, "geteuid") and os.geteuid() == 0:
+                mpi.insert(1, "--allow-run-as-root")
+            if np > (os.cpu_count() or 1):
+                mpi.insert(1, "--oversubscribe")
+            launcher += mpi
+        return Profile(cmd, launcher, liggghts_env())
 
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
             progress: bool | None = None) -> RunResult:
         run_dir = Path(run_dir)
-        manifest, total, cmd, prog = begin(self, run_dir, prepared, np, progress)
+        manifest, total, profile, prog = begin(self, run_dir, prepared, np, progress)
+        cmd = profile.command()
         forced_before = set(run_dir.glob(FORCED_RESTART))
-        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS", env=liggghts_env())
+        run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS", env=profile.env)
         rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
                                                         run.write_error, run.wall_s)
         text = (run_dir / SCREEN).read_bytes().decode("utf-8", errors="replace")

@@ -1,0 +1,455 @@
+"""The pack's response per loading stage: `response.csv` / `response.parquet` in every run directory.
+
+One row per loading stage (a stage with a closure stress), measured at the stage's last step from the
+particle and contact dumps the deck writes there (outputs.json `stage_dumps`) and from the stress table
+(tables.py). Columns, SI units in the names, in :data:`RESPONSE_SCHEMA`. Closed forms (Kozeny-Carman,
+darcy, pack width, conductivity, Walton's effective medium, the sphere-in-box volume) live in
+physics.py; this module assembles them. It is also the one implementation of the cell's geometry,
+its jammed gap, the platen strain and the packing fraction that the report and the trade-off study use:
+
+- :func:`cell_geometry` - loading axis, servo and fixed platen, platen area, lateral bounds;
+- :func:`platen_gaps` - the platen gap (and averaged platen stress) at every output step of a run;
+- :func:`jammed_gap_m` - the gap where the averaged platen stress first reaches
+  :data:`JAMMED_STRESS_FRACTION` of the first loading stage's target;
+- :func:`platen_strain` - (jammed gap - gap) / jammed gap;
+- :func:`grain_volume_m3` and :func:`pack_solid_fraction` - grain volume over platen area x gap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from demdeck import physics
+from demdeck.engines.manifest import Manifest, load_manifest
+from demdeck.errors import ParseError
+from demdeck.fsutil import atomic_write, write_json_atomic
+from demdeck.scene.model import AXES, PSI_PA, Scene
+
+__all__ = ["RESPONSE_SCHEMA", "JAMMED_STRESS_FRACTION", "CORE_MARGIN_DIAMETERS", "RATTLER_CONTACTS",
+           "CellGeometry", "cell_geometry", "platen_gaps", "jammed_gap_m", "platen_strain", "grain_volume_m3",
+           "pack_solid_fraction", "stage_pack", "response_table", "write_response", "unsettled_stages"]
+
+#: the pack counts as jammed once the averaged platen stress reaches this fraction of the first loading
+#: stage's target: the strain is measured from the gap there, not from the loose insertion gap
+JAMMED_STRESS_FRACTION = 0.01
+#: the core box stays this many largest grain diameters away from every wall and platen
+CORE_MARGIN_DIAMETERS = 2.0
+#: grains with fewer contacts than this are rattlers (carry no load), left out of the coordination number
+RATTLER_CONTACTS = 2
+
+RESPONSE_SCHEMA: dict[str, str] = {
+    "stage": "Loading stage name (a stage with a closure stress), in run order.",
+    "step": "The stage's last step, where the pack was dumped.",
+    "closure_stress_pa": "The stage's servo target, Pa.",
+    "closure_stress_psi": "The same in psi.",
+    "held_stress_pa": "Plateau mean of the servo platen's every-step averaged normal stress, Pa "
+                      "(tables.plateaus).",
+    "settled": "True when the servo came within tolerance of the target before the stage ended "
+               "(tables.plateaus settled_step >= 0); a row with settled false is not an answer.",
+    "particles": "Grains in the pack (the particle dump at the stage's last step).",
+    "gap_m": "Distance between the two platens along the loading axis at the stage's last step, m (servo "
+             "position from the averages file, interval mean at the last output step <= the stage's end).",
+    "solid_fraction": "Grain volume over the cell between the platens (platen area x gap).",
+    "porosity": "1 - solid_fraction.",
+    "solid_fraction_core": "Grain volume inside the core box (CORE_MARGIN_DIAMETERS largest diameters from "
+                           "every wall and platen; the whole box along periodic axes), spheres clipped "
+                           "exactly at its faces, over the box volume.",
+    "porosity_core": "1 - solid_fraction_core.",
+    "void_ratio": "porosity_core / (1 - porosity_core).",
+    "strain": "Platen strain since the pack jammed: (jammed gap - gap) / jammed gap (JAMMED_STRESS_FRACTION).",
+    "strain_increment": "strain minus the previous loading stage's strain (the first: strain itself).",
+    "jammed_gap_m": "The gap where the averaged platen stress first reached JAMMED_STRESS_FRACTION of the "
+                    "first loading stage's target, m.",
+    "coordination_number": "Mean contacts per grain over grains with at least RATTLER_CONTACTS contacts; "
+                           "grain-grain contacts (centre distance < r_i + r_j) and grain-wall contacts "
+                           "(distance to a platen or side plane < r) both count.",
+    "rattler_fraction": "Fraction of grains with fewer than RATTLER_CONTACTS contacts.",
+    "d50_m": "Mass median diameter of the grains, m (the smallest diameter at which the cumulative mass "
+             "fraction, smallest first, reaches 0.5).",
+    "sauter_diameter_m": "Sauter mean diameter sum d^3 / sum d^2 over the grains, m.",
+    "permeability_m2": "Kozeny-Carman k = d_s^2 n^3 / (180 (1 - n)^2), d_s = sauter_diameter_m, "
+                       "n = porosity_core, m^2.",
+    "permeability_darcy": "permeability_m2 / 9.869233e-13.",
+    "areal_concentration_kg_m2": "Proppant mass per fracture face area the width is reported at (scene "
+                                 "response.areal_concentration_kg_m2; default 2 lb/ft^2).",
+    "pack_width_m": "w = C / (rho_s (1 - porosity_core)), m.",
+    "conductivity_md_ft": "k [mD] x w [ft] (ISO 13503-5 / API RP 19D).",
+    "mean_contact_force_n": "Mean normal force over grain-grain contacts, N.",
+    "max_contact_force_n": "Largest grain-grain normal force, N.",
+    "emt_strain_increment": "Walton (1987) effective-medium strain increment from the previous stage's "
+                            "closure stress (the first: from zero) to this one's, with this stage's "
+                            "solid_fraction_core and coordination_number and E~ = E/(1 - nu^2) of the grains: "
+                            "a fidelity figure beside strain_increment, not asserted.",
+}
+COLUMNS = list(RESPONSE_SCHEMA)
+
+
+# ---------------------------------------------------------------- cell geometry
+@dataclass(frozen=True)
+class CellGeometry:
+    axis: int                         # loading axis index (0, 1, 2)
+    servo: str                        # servo platen (wall name)
+    fixed: str | None                 # the opposite platen's wall name (None: a plane or the domain)
+    fixed_position_m: float           # its position along the axis
+    servo_start_m: float              # the servo platen's position in the scene
+    area_m2: float                    # servo platen area
+    lateral_lo: tuple[float, float, float]   # side bounds (-inf / inf along periodic axes and the axis)
+    lateral_hi: tuple[float, float, float]
+    side_planes: tuple[tuple[int, float], ...]   # (axis, position) of every side plane
+    periodic: tuple[str, ...]
+    box_lo: tuple[float, float, float]           # the simulation box
+    box_hi: tuple[float, float, float]
+
+
+def _scene(run_dir: Path) -> Scene:
+    from demdeck.scene.load import scene_from_dict
+
+    path = run_dir / "scene.json"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ParseError(path, f"cannot read the run's scene ({exc})") from None
+    return scene_from_dict(data["scene"])
+
+
+def cell_geometry(scene: Scene, manifest: Manifest, run_dir: str | os.PathLike | None = None) -> CellGeometry:
+    """The loading cell of a servo scene (ValueError without a servo platen). The fixed platen's position
+    comes from the scene, or for a user STL from the run's meshes/<name>.stl vertex centroid."""
+    servo = scene.walls.servo
+    if servo is None:
+        raise ValueError("the scene has no servo platen, so no loading cell")
+    meshes = {m.name: m for m in scene.walls.meshes}
+    sm = meshes[servo.mesh]
+    i = AXES.index(sm.axis)
+
+    def position(m) -> float:
+        if m.position_m is not None and m.file is None:
+            return float(m.position_m)
+        if run_dir is None:
+            raise ValueError(f"mesh {m.name} has no position in the scene; pass the run directory")
+        from demdeck.parsers.stl import read_stl
+        return float(read_stl(Path(run_dir) / "meshes" / f"{m.name}.stl").centroid_m[i])
+
+    pos0 = position(sm)
+    cands = [(n, position(m)) for n, m in meshes.items() if n != sm.name and m.axis == sm.axis]
+    cands += [(None, float(p.position_m)) for p in scene.walls.planes if p.axis == sm.axis]
+    ahead = [(n, p) for n, p in cands if (p - pos0) * servo.direction > 0]
+    if ahead:
+        fixed, fpos = min(ahead, key=lambda c: abs(c[1] - pos0))
+    else:
+        fixed, fpos = None, float(scene.domain.lo_m[i] if servo.direction < 0 else scene.domain.hi_m[i])
+    wall = manifest.wall(sm.name)
+    lo, hi = [-math.inf] * 3, [math.inf] * 3
+    sides = []
+    for p in scene.walls.planes:
+        j = AXES.index(p.axis)
+        if j == i:
+            continue
+        sides.append((j, float(p.position_m)))
+        mid = 0.5 * (scene.domain.lo_m[j] + scene.domain.hi_m[j])
+        if p.position_m <= mid:
+            lo[j] = max(lo[j], p.position_m)
+        else:
+            hi[j] = min(hi[j], p.position_m)
+    for j in range(3):   # bounded axes without side planes: the box (the plate spans 98 % of it)
+        if j != i and AXES[j] not in scene.domain.periodic:
+            lo[j] = max(lo[j], scene.domain.lo_m[j]) if math.isfinite(lo[j]) else scene.domain.lo_m[j]
+            hi[j] = min(hi[j], scene.domain.hi_m[j]) if math.isfinite(hi[j]) else scene.domain.hi_m[j]
+    return CellGeometry(axis=i, servo=sm.name, fixed=fixed, fixed_position_m=fpos, servo_start_m=pos0,
+                        area_m2=float(wall.area_m2) if wall is not None else math.nan,
+                        lateral_lo=tuple(lo), lateral_hi=tuple(hi), side_planes=tuple(sides),
+                        periodic=tuple(scene.domain.periodic), box_lo=tuple(scene.domain.lo_m),
+                        box_hi=tuple(scene.domain.hi_m))
+
+
+def platen_gaps(table: pd.DataFrame, geo: CellGeometry) -> pd.DataFrame:
+    """Per output step: `step`, `stage`, `gap_m` (servo platen position from the stress table to the fixed
+    platen) and `platen_stress_pa` (mean of both platens' every-step averaged normal stress where the fixed
+    platen has one, else the servo's)."""
+    s = table[table["wall"] == geo.servo].sort_values("step")
+    out = pd.DataFrame({"step": s["step"].to_numpy(), "stage": s["stage"].to_numpy(),
+                        "gap_m": np.abs(s["wall_position_m"].to_numpy(dtype=float) - geo.fixed_position_m)})
+    stress = s["mean_normal_stress_pa"].to_numpy(dtype=float)
+    if geo.fixed is not None:
+        f = table[table["wall"] == geo.fixed].set_index("step")["mean_normal_stress_pa"]
+        other = f.reindex(out["step"]).to_numpy(dtype=float)
+        stress = np.where(np.isfinite(other), 0.5 * (stress + other), stress)
+    out["platen_stress_pa"] = stress
+    return out
+
+
+def jammed_gap_m(gaps: pd.DataFrame, first_target_pa: float,
+                 fraction: float = JAMMED_STRESS_FRACTION) -> float:
+    """The gap at the first output step where the averaged platen stress reaches `fraction` of the first
+    loading stage's target (NaN if it never does)."""
+    hit = gaps[gaps["platen_stress_pa"] >= fraction * first_target_pa]
+    return float(hit["gap_m"].iloc[0]) if len(hit) else math.nan
+
+
+def platen_strain(gap_m, jammed_gap: float):
+    """Compressive platen strain since jamming: (jammed gap - gap) / jammed gap."""
+    return (jammed_gap - np.asarray(gap_m, dtype=float)) / jammed_gap if jammed_gap > 0 else np.nan * gap_m
+
+
+def grain_volume_m3(radii) -> float:
+    """Total volume of spheres of these radii."""
+    r = np.asarray(radii, dtype=float)
+    return float((4.0 / 3.0 * math.pi * r ** 3).sum())
+
+
+def pack_solid_fraction(grain_volume: float, area_m2: float, gap_m: float) -> float:
+    """Whole-pack solid fraction: grain volume over the cell between the platens (area x gap)."""
+    return grain_volume / (area_m2 * gap_m) if area_m2 > 0 and gap_m > 0 else math.nan
+
+
+# ---------------------------------------------------------------- one stage's pack
+def _min_image(dx: np.ndarray, geo: CellGeometry) -> np.ndarray:
+    for j, a in enumerate(AXES):
+        if a in geo.periodic:
+            span = geo.box_hi[j] - geo.box_lo[j]
+            dx[:, j] -= span * np.round(dx[:, j] / span)
+    return dx
+
+
+def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometry, servo_position_m: float,
+               ) -> dict:
+    """Pack quantities of one snapshot: `particles` with id x y z radius, `contacts` with id1 id2 fn (the
+    normal force magnitude). Returns particles, gap, solid fractions, coordination, rattlers, forces,
+    d50 and the Sauter diameter."""
+    i = geo.axis
+    ids = particles["id"].to_numpy(dtype=np.int64)
+    xyz = particles[["x", "y", "z"]].to_numpy(dtype=float)
+    r = particles["radius"].to_numpy(dtype=float)
+    n = len(r)
+    index = {int(k): m for m, k in enumerate(ids)}
+    # grain-grain contacts: each pair once, touching (centre distance < r_i + r_j)
+    a = contacts["id1"].to_numpy(dtype=np.int64)
+    b = contacts["id2"].to_numpy(dtype=np.int64)
+    fn = contacts["fn"].to_numpy(dtype=float)
+    keep = np.array([int(x) in index and int(y) in index for x, y in zip(a, b)], dtype=bool)
+    a, b, fn = a[keep], b[keep], fn[keep]
+    lo_id, hi_id = np.minimum(a, b), np.maximum(a, b)
+    _, first = np.unique(np.stack([lo_id, hi_id], axis=1), axis=0, return_index=True)
+    a, b, fn = lo_id[first], hi_id[first], fn[first]
+    ia = np.array([index[int(x)] for x in a], dtype=np.int64)
+    ib = np.array([index[int(x)] for x in b], dtype=np.int64)
+    if len(ia):
+        d = np.linalg.norm(_min_image(xyz[ia] - xyz[ib], geo), axis=1)
+        touch = d < r[ia] + r[ib]
+    else:
+        touch = np.zeros(0, dtype=bool)
+    ia, ib, fn = ia[touch], ib[touch], fn[touch]
+    count = np.bincount(ia, minlength=n) + np.bincount(ib, minlength=n)
+    # grain-wall contacts: the two platens and the side planes
+    lower, upper = sorted((geo.fixed_position_m, servo_position_m))
+    count = count + (np.abs(xyz[:, i] - lower) < r) + (np.abs(xyz[:, i] - upper) < r)
+    for j, p in geo.side_planes:
+        count = count + (np.abs(xyz[:, j] - p) < r)
+    loaded = count >= RATTLER_CONTACTS
+    z = float(count[loaded].mean()) if loaded.any() else math.nan
+    gap = upper - lower
+    vol = grain_volume_m3(r)
+    # the core box
+    dmax = 2.0 * float(r.max()) if n else math.nan
+    m = CORE_MARGIN_DIAMETERS * dmax
+    lo = [geo.lateral_lo[j] + m if math.isfinite(geo.lateral_lo[j]) else -math.inf for j in range(3)]
+    hi = [geo.lateral_hi[j] - m if math.isfinite(geo.lateral_hi[j]) else math.inf for j in range(3)]
+    lo[i], hi[i] = lower + m, upper - m
+    core = math.nan
+    if all(h > l for l, h in zip(lo, hi)):
+        span = [h - l if math.isfinite(h - l) else None for l, h in zip(lo, hi)]
+        box_vol = math.prod(s if s is not None else (geo.box_hi[j] - geo.box_lo[j]) for j, s in enumerate(span))
+        inside = sum(physics.sphere_box_volume(c, rr, lo, hi) for c, rr in zip(xyz, r)
+                     if all(c[j] + rr > lo[j] and c[j] - rr < hi[j] for j in range(3)))
+        core = inside / box_vol
+    dia = 2.0 * r
+    order = np.argsort(dia)
+    mass = dia[order] ** 3
+    cum = np.cumsum(mass) / mass.sum() if n else np.zeros(0)
+    d50 = float(dia[order][np.searchsorted(cum, 0.5)]) if n else math.nan
+    sauter = float((dia ** 3).sum() / (dia ** 2).sum()) if n else math.nan
+    return dict(particles=n, gap_m=gap, solid_fraction=pack_solid_fraction(vol, geo.area_m2, gap),
+                solid_fraction_core=core, coordination_number=z,
+                rattler_fraction=float((~loaded).mean()) if n else math.nan,
+                mean_contact_force_n=float(fn.mean()) if len(fn) else math.nan,
+                max_contact_force_n=float(fn.max()) if len(fn) else math.nan,
+                d50_m=d50, sauter_diameter_m=sauter)
+
+
+def _read_stage(run_dir: Path, sd) -> tuple[pd.DataFrame, pd.DataFrame]:
+    from demdeck.parsers.dump import read_dump
+    from demdeck.parsers.local import read_local_dump
+
+    p = read_dump(run_dir / sd.particles, allow_partial_tail=False)
+    p = p[p["step"] == sd.step]
+    if p.empty:
+        raise ParseError(run_dir / sd.particles, f"holds no snapshot at step {sd.step}")
+    p = p.rename(columns={"c_contacts": "contacts"})
+    c = read_local_dump(run_dir / sd.contacts, step=sd.step)
+    cols = list(sd.contact_columns)
+    if len(c.columns) - 1 != len(cols):
+        raise ParseError(run_dir / sd.contacts, f"has {len(c.columns) - 1} columns, outputs.json says {cols}")
+    c.columns = ["step", *cols]
+    if "fn" not in c.columns:
+        c["fn"] = np.sqrt(c["fnx"] ** 2 + c["fny"] ** 2 + c["fnz"] ** 2)
+    return p, c
+
+
+# ---------------------------------------------------------------- the table
+def response_table(run_dir: str | os.PathLike, table: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The response table of a run directory: one row per loading stage whose dumps exist, columns as
+    :data:`RESPONSE_SCHEMA`. `table` is the run's stress table (read if not given). Empty (with the
+    columns) when the deck dumps no stage (an older run directory, or no loading stage)."""
+    from demdeck.tables import plateaus, stress_table
+
+    run_dir = Path(run_dir)
+    manifest = load_manifest(run_dir)
+    if not manifest.stage_dumps:
+        return pd.DataFrame(columns=COLUMNS)
+    scene = _scene(run_dir)
+    geo = cell_geometry(scene, manifest, run_dir)
+    if table is None:
+        table = stress_table(run_dir)
+    gaps = platen_gaps(table, geo)
+    targets = [s.target_stress_pa for s in manifest.stages if s.target_stress_pa is not None]
+    jammed = jammed_gap_m(gaps, targets[0]) if targets else math.nan
+    plat = plateaus(table)
+    plat = plat[plat["wall"] == geo.servo].set_index("stage")
+    mat = physics.particle_material(scene)
+    conc = scene.response.areal_concentration_kg_m2
+    windows = {s.name: s for s in manifest.stages}
+    rows, prev_strain, prev_stress = [], 0.0, 0.0
+    for sd in manifest.stage_dumps:
+        if not (run_dir / sd.particles).is_file() or not (run_dir / sd.contacts).is_file():
+            continue   # the run stopped before this stage ended
+        parts, cons = _read_stage(run_dir, sd)
+        upto = gaps[gaps["step"] <= sd.step]
+        if upto.empty:
+            continue
+        servo_pos = float(table[(table["wall"] == geo.servo) & (table["step"] == int(upto["step"].iloc[-1]))]
+                          ["wall_position_m"].iloc[0])
+        pack = stage_pack(parts, cons, geo, servo_pos)
+        target = windows[sd.stage].target_stress_pa
+        n_core = 1.0 - pack["solid_fraction_core"]
+        k = physics.kozeny_carman_m2(pack["sauter_diameter_m"], n_core)
+        w = physics.pack_width_m(conc, mat.density_kg_m3, n_core)
+        strain = float(platen_strain(pack["gap_m"], jammed))
+        phi, z = pack["solid_fraction_core"], pack["coordination_number"]
+        emt = (physics.walton_oedometric_strain(target, phi, z, mat.youngs_modulus_pa, mat.poissons_ratio)
+               - physics.walton_oedometric_strain(prev_stress, phi, z, mat.youngs_modulus_pa, mat.poissons_ratio))
+        held = float(plat.loc[sd.stage, "mean_normal_stress_pa"]) if sd.stage in plat.index else math.nan
+        settled = bool(sd.stage in plat.index and int(plat.loc[sd.stage, "settled_step"]) >= 0)
+        rows.append(dict(
+            stage=sd.stage, step=sd.step, closure_stress_pa=target, closure_stress_psi=target / PSI_PA,
+            held_stress_pa=held, settled=settled, particles=pack["particles"], gap_m=pack["gap_m"],
+            solid_fraction=pack["solid_fraction"], porosity=1.0 - pack["solid_fraction"],
+            solid_fraction_core=phi, porosity_core=n_core, void_ratio=n_core / (1.0 - n_core),
+            strain=strain, strain_increment=strain - prev_strain, jammed_gap_m=jammed,
+            coordination_number=z, rattler_fraction=pack["rattler_fraction"], d50_m=pack["d50_m"],
+            sauter_diameter_m=pack["sauter_diameter_m"], permeability_m2=k,
+            permeability_darcy=physics.darcy(k), areal_concentration_kg_m2=conc, pack_width_m=w,
+            conductivity_md_ft=physics.conductivity_md_ft(k, w),
+            mean_contact_force_n=pack["mean_contact_force_n"], max_contact_force_n=pack["max_contact_force_n"],
+            emt_strain_increment=emt))
+        prev_strain, prev_stress = strain, target
+    out = pd.DataFrame(rows, columns=COLUMNS)
+    out["settled"] = out["settled"].astype(bool)
+    return out
+
+
+def unsettled_stages(response: pd.DataFrame) -> list[str]:
+    """Loading stages of a response table whose servo never settled before the stage ended."""
+    return [str(s) for s, ok in zip(response["stage"], response["settled"]) if not ok]
+
+
+def write_response(run_dir: str | os.PathLike, table: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Write response.csv and response.parquet into the run directory (atomically) and record in its
+    result.json `answer` ("settled" | "unsettled" | "none" when no stage was dumped), `unsettled_stages`
+    and the insertion (`particles_requested`, `particles_inserted`). Returns the table."""
+    run_dir = Path(run_dir)
+    resp = response_table(run_dir, table)
+    atomic_write(run_dir / "response.csv", lambda p: resp.to_csv(p, index=False))
+    atomic_write(run_dir / "response.parquet", lambda p: resp.to_parquet(p, index=False))
+    result_path = run_dir / "result.json"
+    try:
+        result = json.loads(result_path.read_text())
+    except (OSError, ValueError):
+        return resp
+    bad = unsettled_stages(resp)
+    result["answer"] = "none" if resp.empty else ("unsettled" if bad else "settled")
+    result["unsettled_stages"] = bad
+    try:
+        write_json_atomic(result_path, result)
+    except OSError:
+        pass
+    return resp
+
+
+# ---------------------------------------------------------------- what the run says at its end
+#: an insertion short of its request by more than this is reported
+INSERTION_SHORTFALL = 0.01
+
+
+def record_insertion(run_dir: str | os.PathLike) -> dict | None:
+    """Requested grains (physics.particle_count of the run's scene) and inserted grains (the largest
+    thermo `atoms` value of the log: the count after insertion, before any loss), recorded in result.json
+    `insertion` and, for random insertion by volume fraction of a completed run, in the cost store
+    (cost.record_insertion). None when the log or the scene cannot be read."""
+    from demdeck import cost
+    from demdeck.parsers.log import read_thermo
+    from demdeck.tables import find_log
+
+    run_dir = Path(run_dir)
+    try:
+        scene = _scene(run_dir)
+        result = json.loads((run_dir / "result.json").read_text())
+        log = find_log(run_dir)
+        thermo = read_thermo(log, allow_truncated=True) if log is not None else None
+    except (ParseError, OSError, ValueError):
+        return None
+    if thermo is None or "atoms" not in thermo.columns or thermo.empty:
+        return None
+    requested = physics.particle_count(scene)
+    inserted = int(thermo["atoms"].max())
+    note = {"requested": requested, "inserted": inserted,
+            "shortfall": (requested - inserted) / requested if requested else 0.0}
+    result["insertion"] = note
+    try:
+        write_json_atomic(run_dir / "result.json", result)
+    except OSError:
+        pass
+    vf = scene.insertion.volume_fraction
+    if result.get("status") == "completed" and vf is not None:
+        cost.record_insertion(result.get("engine") or "liggghts", vf, requested, inserted)
+    return note
+
+
+def finish_run(run_dir: str | os.PathLike, table: pd.DataFrame | None, status: str) -> list[str]:
+    """What `demdeck run` and each sweep case do after the stress tables: record the insertion, write the
+    response table and the run's `answer`; returns the one-line warnings to print at the end (an
+    insertion short by more than INSERTION_SHORTFALL, unsettled loading stages). For a run that did not
+    complete, a response that cannot be read is skipped silently."""
+    warnings = []
+    ins = record_insertion(run_dir)
+    if ins is not None and ins["shortfall"] > INSERTION_SHORTFALL:
+        warnings.append(f"insertion placed {ins['inserted']} of {ins['requested']} grains asked for "
+                        f"({100 * ins['shortfall']:.1f} % short; `demdeck estimate` predicts the count from "
+                        f"measured insertions)")
+    try:
+        resp = write_response(run_dir, table)
+    except (ParseError, OSError, ValueError, KeyError) as exc:
+        if status == "completed":
+            warnings.append(f"no response table: {exc}")
+        return warnings
+    bad = unsettled_stages(resp)
+    if bad and status == "completed":
+        warnings.append(f"unsettled: loading stage(s) {', '.join(bad)} ended before the servo held its target; "
+                        f"their rows in response.csv are not an answer (lengthen the stage)")
+    return warnings

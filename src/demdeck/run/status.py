@@ -1,0 +1,130 @@
+"""The state of one run directory from its files: completed, failed (reason), timeout, interrupted at
+step X of Y, running (pid), or rendered and never run.
+
+While an engine runs, ``run/process.stream`` keeps ``.running.json`` in the run directory: the
+engine's pid and demdeck's own, each with its start time from ``/proc/<pid>/stat`` (so a recycled pid
+is not taken for the run), removed when the engine ends. ``result.json`` is written after that, so a
+directory without ``result.json`` is *running* while a recorded process is alive and *interrupted*
+otherwise (e.g. ``demdeck run`` killed with SIGKILL); its last step is the last row of the averages
+file (outputs.json ``averages``), its total outputs.json ``total_steps``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from demdeck.errors import DemError
+from demdeck.fsutil import write_json_atomic
+
+RUNNING = ".running.json"
+RESULT = "result.json"
+
+
+# ---------------------------------------------------------------- the record of a running engine
+def write_running(run_dir: Path, engine_pid: int, command: list[str]) -> None:
+    """Record the engine's pid (and demdeck's) while it runs; a full disk only loses the record."""
+    from demdeck.sweep.state import proc_start_time
+
+    me = os.getpid()
+    try:
+        write_json_atomic(Path(run_dir) / RUNNING, {
+            "pid": engine_pid, "pid_start": proc_start_time(engine_pid), "demdeck_pid": me,
+            "demdeck_pid_start": proc_start_time(me), "started": time.time(), "command": list(command)})
+    except OSError:
+        pass
+
+
+def clear_running(run_dir: Path) -> None:
+    try:
+        (Path(run_dir) / RUNNING).unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _read(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def live_pids(record: dict | None) -> list[int]:
+    """The processes of a .running.json record that are still alive (the same processes: start times)."""
+    from demdeck.sweep.state import alive
+
+    if not isinstance(record, dict):
+        return []
+    out = []
+    for key in ("pid", "demdeck_pid"):
+        pid = record.get(key)
+        if isinstance(pid, int) and pid > 0 and alive(pid, record.get(f"{key}_start")):
+            out.append(pid)
+    return out
+
+
+# ---------------------------------------------------------------- the state
+@dataclass
+class RunState:
+    state: str                    # completed | failed | timeout | interrupted | running | not_run
+    detail: str                   # one line for people
+    reason: str | None = None     # the result's reason (failed, timeout, interrupted)
+    last_step: int | None = None  # the last step written (averages file, or the table's)
+    total_steps: int | None = None
+    pid: int | None = None        # running: the engine's pid
+
+    @property
+    def complete(self) -> bool:
+        return self.state == "completed"
+
+    def as_dict(self) -> dict:
+        return asdict(self) | {"complete": self.complete}
+
+
+def is_run_dir(path: Path) -> bool:
+    path = Path(path)
+    return (path / "outputs.json").is_file() and ((path / "in.deck").is_file() or (path / RESULT).is_file())
+
+
+def run_state(run_dir: str | os.PathLike, last_step: int | None = None) -> RunState:
+    """State of a demdeck run directory; `last_step` (e.g. a table's) is used where the averages file
+    says nothing."""
+    from demdeck.sweep.progress import current_step
+
+    run_dir = Path(run_dir)
+    if not is_run_dir(run_dir):
+        raise DemError(f"{run_dir} is not a run directory (no outputs.json and in.deck) nor a study directory")
+    manifest = _read(run_dir / "outputs.json") or {}
+    total = manifest.get("total_steps") if isinstance(manifest.get("total_steps"), int) else None
+    try:
+        step, _ = current_step(run_dir, {})
+    except (OSError, ValueError):
+        step = None
+    if step is None or (last_step is not None and last_step > step):
+        step = last_step
+    of = f"step {step if step is not None else '?'} of {total if total is not None else '?'}"
+    result = _read(run_dir / RESULT)
+    if isinstance(result, dict) and result.get("status"):
+        status, reason = str(result["status"]), result.get("reason")
+        done = result.get("steps_completed")
+        if isinstance(done, int) and done > 0:
+            step = max(step or 0, done) if status != "completed" else done
+            of = f"step {step} of {total if total is not None else '?'}"
+        if status == "completed":
+            return RunState("completed", f"completed ({of}, {result.get('wall_s', 0):.1f} s)", None, step, total)
+        words = {"timeout": "timed out", "interrupted": "interrupted"}.get(status, status)
+        return RunState(status, f"{words} at {of}" + (f": {reason}" if reason else ""), reason, step, total)
+    record = _read(run_dir / RUNNING)
+    pids = live_pids(record)
+    if pids:
+        pid = record.get("pid") if record.get("pid") in pids else pids[0]
+        return RunState("running", f"running (pid {pid}), at {of}", None, step, total, pid)
+    started = record is not None or (run_dir / "screen.txt").exists() or step is not None
+    if not started:
+        return RunState("not_run", "rendered, never run (no screen.txt, no result.json)", None, None, total)
+    return RunState("interrupted", f"interrupted at {of}: killed before it finished (no result.json"
+                                   + (", and its processes are gone)" if record else ")"),
+                    "killed before it finished", step, total)

@@ -1,0 +1,226 @@
+"""The response table (analysis/response.py) and its closed forms (physics.py), on real runs of a tiny
+periodic pack (tests/data/response_pack.toml, ~270 grains, a few seconds per run) on both engines."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from demdeck import physics
+from demdeck.analysis.positions import write_positions
+from demdeck.analysis.response import COLUMNS, JAMMED_STRESS_FRACTION, response_table
+from demdeck.engines import runner_for
+from demdeck.engines.prepare import prepare
+from demdeck.parsers.dump import read_dump
+from demdeck.parsers.local import read_local_dump
+from demdeck.run.rundir import write_run_dir
+from demdeck.scene.load import load_scene
+from demdeck.sweep.state import STATES
+from conftest import DATA, requires_liggghts, run_cli
+
+PACK = DATA / "response_pack.toml"
+LOCAL = DATA / "local_dumps"
+REQUIRED = ["stage", "closure_stress_pa", "closure_stress_psi", "solid_fraction", "porosity",
+            "solid_fraction_core", "porosity_core", "void_ratio", "strain", "coordination_number",
+            "rattler_fraction", "d50_m", "sauter_diameter_m", "permeability_m2", "permeability_darcy",
+            "areal_concentration_kg_m2", "pack_width_m", "conductivity_md_ft", "mean_contact_force_n",
+            "max_contact_force_n", "emt_strain_increment", "settled", "held_stress_pa", "gap_m", "particles"]
+
+
+# ---------------------------------------------------------------- closed forms
+@pytest.mark.parametrize("lo,hi,expected", [
+    ((-2, -2, -2), (2, 2, 2), 4 / 3 * math.pi),          # whole
+    ((0, -2, -2), (2, 2, 2), 2 / 3 * math.pi),           # half (one face through the centre)
+    ((0, 0, -2), (2, 2, 2), math.pi / 3),                # quarter (an edge through the centre)
+    ((0, 0, 0), (2, 2, 2), math.pi / 6),                 # octant (a corner at the centre)
+    ((0.5, -2, -2), (2, 2, 2), math.pi * 0.5 ** 2 * (3 - 0.5) / 3),   # only the cap beyond x = 0.5
+])
+def test_sphere_in_box_volume_closed_cases(lo, hi, expected):
+    got = physics.sphere_box_volume((0, 0, 0), 1.0, lo, hi)
+    assert got == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("centre,lo,hi", [
+    ((0.3, -0.2, 0.1), (0, -0.5, -0.4), (3, 3, 3)),       # three faces (a corner) cut
+    ((0.1, 0.2, 0.3), (-0.7, -0.6, -0.5), (0.5, 0.4, 0.9)),  # six faces (box thinner than the sphere)
+    ((0, 0, 0), (-0.3, -0.9, -2), (0.2, 0.8, 2)),         # four faces
+])
+def test_sphere_in_box_volume_against_monte_carlo(centre, lo, hi):
+    rng = np.random.default_rng(7)
+    p = rng.uniform(-1, 1, (3_000_000, 3))
+    p = p[(p ** 2).sum(axis=1) < 1] + np.array(centre)
+    mc = ((p >= lo) & (p <= hi)).all(axis=1).mean() * 4 / 3 * math.pi
+    se = 4 / 3 * math.pi * math.sqrt(0.25 / len(p))
+    assert abs(physics.sphere_box_volume(centre, 1.0, lo, hi) - mc) < 4 * se
+
+
+def test_kozeny_carman_darcy_width_conductivity_closed_forms():
+    k = physics.kozeny_carman_m2(3e-4, 0.4)
+    assert k == pytest.approx(9e-8 * 0.064 / (180 * 0.36))
+    assert physics.darcy(9.869233e-13) == pytest.approx(1.0)
+    assert physics.pack_width_m(9.765, 2650.0, 0.4) == pytest.approx(9.765 / (2650 * 0.6))
+    assert physics.conductivity_md_ft(9.869233e-13, 0.3048) == pytest.approx(1000.0)   # 1 D x 1 ft
+    # Walton: inverting the stress law returns the strain
+    eps = physics.walton_oedometric_strain(1e7, 0.6, 6.0, 70e9, 0.17)
+    assert 0.6 * 6.0 * 70e9 / (1 - 0.17 ** 2) * eps ** 1.5 / (6 * math.pi) == pytest.approx(1e7)
+
+
+# ---------------------------------------------------------------- parsers on files the engines wrote
+@pytest.mark.parametrize("engine,columns", [("liggghts", 5), ("lammps", 3)])
+def test_local_dumps_the_engines_wrote(engine, columns):
+    c = read_local_dump(LOCAL / f"{engine}_contacts.txt")
+    p = read_dump(LOCAL / f"{engine}_particles.txt")
+    assert len(c.columns) == columns + 1 and c["step"].iloc[0] == 24279 and len(c) in (15, 12)
+    assert set(c.iloc[:, 1:3].to_numpy().ravel().astype(int)) <= set(p["id"])
+    assert p["c_contacts"].sum() == 2 * len(c)    # contact/atom counts each grain-grain pair twice
+
+
+# ---------------------------------------------------------------- real runs
+#: the pack with smooth side walls instead of periodic sides
+WALLED = ['domain={lo_m=[-0.0012, -0.0012, -0.0002], hi_m=[0.0012, 0.0012, 0.0032]}', "walls.plane_friction=0.0",
+          'walls.planes=[{name="x_lo", axis="x", position_m=-0.00105}, {name="x_hi", axis="x", position_m=0.00105}, '
+          '{name="y_lo", axis="y", position_m=-0.00105}, {name="y_hi", axis="y", position_m=0.00105}]']
+def _run(scene, engine, out, overrides=()):
+    prepared = prepare(load_scene(scene, list(overrides)), engine)
+    run_dir = write_run_dir(prepared, out, overwrite=True)
+    res = runner_for(engine).run(run_dir, prepared, progress=False)
+    assert res.status == "completed", res.reason
+    from demdeck.analysis.response import finish_run
+    from demdeck.tables import stress_table
+
+    finish_run(run_dir, stress_table(run_dir), res.status)
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def packs(tmp_path_factory):
+    """The pack on LIGGGHTS as silica sand and as ceramic: {proppant: (run dir, response table)}."""
+    import shutil
+
+    if shutil.which("liggghts") is None:
+        pytest.skip("LIGGGHTS is not installed")
+    tmp = tmp_path_factory.mktemp("packs")
+    out = {}
+    for proppant in ("silica_sand", "ceramic"):
+        run_dir = _run(PACK, "liggghts", tmp / proppant, [f"material.proppant={proppant}"])
+        out[proppant] = (run_dir, pd.read_csv(run_dir / "response.csv"))
+    return out
+
+
+@requires_liggghts
+def test_response_csv_has_the_columns_one_row_per_loading_stage(packs):
+    run_dir, resp = packs["silica_sand"]
+    assert [c for c in REQUIRED if c not in resp.columns] == []
+    assert list(resp["stage"]) == ["load_2000psi", "load_4000psi", "load_6000psi"]
+    assert pd.read_parquet(run_dir / "response.parquet").shape == resp.shape
+    assert resp["settled"].all()
+    assert np.allclose(resp["solid_fraction"] + resp["porosity"], 1.0)
+    assert np.allclose(resp["solid_fraction_core"] + resp["porosity_core"], 1.0)
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["answer"] == "settled" and result["unsettled_stages"] == []
+    assert result["insertion"]["requested"] == physics.particle_count(load_scene(PACK).scene)
+    assert result["insertion"]["inserted"] == resp["particles"].iloc[0]
+
+
+@requires_liggghts
+def test_kozeny_carman_and_conductivity_hold_for_the_tables_own_numbers(packs):
+    _, resp = packs["silica_sand"]
+    for r in resp.itertuples():
+        n, d = r.porosity_core, r.sauter_diameter_m
+        assert r.permeability_m2 == pytest.approx(d ** 2 * n ** 3 / (180 * (1 - n) ** 2), rel=1e-12)
+        assert r.permeability_darcy == pytest.approx(r.permeability_m2 / 9.869233e-13, rel=1e-12)
+        assert r.pack_width_m == pytest.approx(r.areal_concentration_kg_m2 / (2650 * (1 - n)), rel=1e-12)
+        assert r.conductivity_md_ft == pytest.approx(r.permeability_darcy * 1000 * r.pack_width_m / 0.3048,
+                                                     rel=1e-12)
+        assert r.areal_concentration_kg_m2 == pytest.approx(9.765, abs=1e-3)   # 2 lb/ft^2
+
+
+@requires_liggghts
+def test_core_porosity_falls_strain_rises_coordination_plausible(packs):
+    _, resp = packs["silica_sand"]
+    assert (np.diff(resp["porosity_core"]) < 0).all(), resp["porosity_core"].tolist()
+    assert (np.diff(resp["strain"]) > 0).all() and (resp["strain"] > 0).all(), resp["strain"].tolist()
+    assert resp["coordination_number"].between(3, 8).all(), resp["coordination_number"].tolist()
+    assert resp["porosity_core"].between(0.3, 0.5).all()
+    assert (resp["max_contact_force_n"] > resp["mean_contact_force_n"]).all()
+    assert (resp["held_stress_pa"] / resp["closure_stress_pa"]).between(0.9, 1.1).all()
+    assert resp["jammed_gap_m"].nunique() == 1 and JAMMED_STRESS_FRACTION == 0.01
+
+
+@requires_liggghts
+def test_softer_proppant_strains_more(packs):
+    sand, ceramic = packs["silica_sand"][1], packs["ceramic"][1]
+    # E 70 GPa against 375 GPa: the increments under load (after jamming) differ clearly
+    assert (sand["strain_increment"].iloc[1:].to_numpy() > ceramic["strain_increment"].iloc[1:].to_numpy()).all()
+    assert sand["strain"].iloc[-1] > ceramic["strain"].iloc[-1]
+
+
+@requires_liggghts
+def test_both_engines_same_contacts_and_porosity_from_the_same_start(packs, tmp_path):
+    """LIGGGHTS' loaded silica pack (side walls: a positions-file start in a periodic LIGGGHTS box fails,
+    see the module's note) as a shared start, the platen just above it, two short stages on both."""
+    total = prepare(load_scene(PACK, WALLED), "liggghts").deck.manifest.total_steps
+    pre = _run(PACK, "liggghts", tmp_path / "pre", [*WALLED, f"outputs.particles_vtk_every_steps={total}"])
+    csv = write_positions(pre, tmp_path / "start.csv", velocities=False)
+    grains = pd.read_csv(csv)
+    top = float((grains["z_m"] + grains["diameter_m"] / 2).max())
+    overrides = [*WALLED, f'insertion={{positions_file="{csv}"}}', "allow_external_files=true",
+                 f'walls.meshes=[{{name="lower", axis="z", position_m=0.0}}, '
+                 f'{{name="upper", axis="z", position_m={top + 1.5e-5:.9g}}}]',
+                 'stages=[{name="fill", steps=100}, {name="load_2000psi", duration_s=0.0003, '
+                 'closure_stress_psi=2000}, {name="load_4000psi", duration_s=0.0003, closure_stress_psi=4000}]']
+    got = {e: response_table(_run(PACK, e, tmp_path / e, overrides)) for e in ("liggghts", "lammps")}
+    lig, lmp = got["liggghts"], got["lammps"]
+    assert len(lig) == len(lmp) == 2
+    for col in ("coordination_number", "porosity", "porosity_core", "solid_fraction_core"):
+        rel = np.abs(lmp[col].to_numpy() - lig[col].to_numpy()) / lig[col].to_numpy()
+        assert (rel < 0.02).all(), (col, lig[col].tolist(), lmp[col].tolist())
+
+
+@requires_liggghts
+def test_a_stage_that_ends_before_the_servo_settles_is_unsettled_not_done(tmp_path):
+    proc = run_cli("run", PACK, "--out", tmp_path / "r", "--quiet",
+                   "--set", 'stages=[{name="fill", steps=100}, {name="load", steps=3000, closure_stress_psi=2000}]')
+    assert proc.returncode == 0, proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "unsettled" in last and "load" in last
+    result = json.loads((tmp_path / "r" / "result.json").read_text())
+    assert result["answer"] == "unsettled" and result["unsettled_stages"] == ["load"]
+    resp = pd.read_csv(tmp_path / "r" / "response.csv")
+    assert list(resp["settled"]) == [False]
+    status = run_cli("status", tmp_path / "r")
+    assert "unsettled" in status.stdout
+    assert "unsettled" in STATES
+
+
+def test_response_columns_documented():
+    assert [c for c in REQUIRED if c not in COLUMNS] == []
+
+
+def test_estimate_predicts_the_inserted_count_and_refuses_unreachable_fractions():
+    from demdeck import cost
+
+    scene = load_scene(PACK).scene
+    assert cost.insertion_forecast(scene).predicted == physics.particle_count(scene)   # nothing measured
+    cost.record_insertion("liggghts", 0.35, 327, 268)
+    cost.record_insertion("liggghts", 0.36, 1000, 820)
+    cost.record_insertion("liggghts", 0.20, 100, 100)     # another bucket: not used
+    f = cost.insertion_forecast(scene)
+    assert f.records == 2 and f.predicted == round(327 * 820 / 1000)
+    proc = run_cli("estimate", PACK, "--set", "insertion.volume_fraction=0.45")
+    assert proc.returncode == 2
+    assert "0.3841" in proc.stdout and "reached in this machine's runs" in proc.stdout
+
+
+def test_response_csv_on_lammps_with_periodic_sides(tmp_path):
+    pytest.importorskip("lammps")
+    run_dir = _run(PACK, "lammps", tmp_path / "lmp", ['stages[load_2000psi].duration_s=0.0015'])
+    resp = pd.read_csv(run_dir / "response.csv")
+    assert [c for c in REQUIRED if c not in resp.columns] == [] and len(resp) == 3
+    assert "boundary p p m" in (run_dir / "in.deck").read_text()
+    assert resp["settled"].all() and (np.diff(resp["porosity_core"]) < 0).all()
+    assert resp["coordination_number"].between(3, 8).all()
