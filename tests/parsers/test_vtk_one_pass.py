@@ -18,7 +18,12 @@ import pyvista as pv
 from vtkmodules.util.numpy_support import vtk_to_numpy
 
 from demdeck.errors import ParseError
-from demdeck.parsers import mesh_stress, mesh_stress_series, read_particles_vtk, vtk_kind
+from demdeck.parsers import (
+    mesh_stress,
+    mesh_stress_series,
+    read_particles_vtk,
+    vtk_kind,
+)
 from demdeck.parsers import vtk as vtk_mod
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -197,7 +202,7 @@ def test_table_imports_neither_vtk_nor_pyvista(tmp_path):
             "assert rc == 0 and out.getvalue().count('\\n') > 3, out.getvalue()\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('pyvista', 'vtkmodules', 'vtk'))\n"
             "assert not bad, bad\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
 
 

@@ -24,21 +24,25 @@ areas are computed here from the points (single-precision points: relative error
 Binary dumps hold the same numbers: doubles exactly (ASCII prints 11 significant digits), points in the
 same single precision.
 
-Reading: this module first walks the file's own structure (declared sizes, byte lengths, token counts),
-because VTK's legacy reader silently returns short or cut values from a truncated file.  A damaged file
-raises ParseError naming it (and the line, for ASCII).  Where the numbers of record come from:
+Reading: each dump is read once, into memory (one ``read_bytes``), and everything comes from those
+bytes: the walk of the file's own structure (declared sizes, byte lengths, token counts) and the numbers
+of record.  The walk is the check, because VTK's legacy reader silently returns short or cut values from
+a truncated file; a damaged file raises ParseError naming it (and the line, for ASCII).  The numbers:
 
-- BINARY: VTK reads the file (the vtkDataSetReader ``pyvista.read`` sets up), and its points, cells
-  and arrays must equal the walk's, value for value.  The walk gets them cheaply here (a block is one
-  ``np.frombuffer``); VTK, the format's own reader, stays the reader of record (about 0.4 ms per
-  5,000-particle dump).
-- ASCII: the walk's own numbers, and no second read.  To check every declared count the walk has to
-  tokenise the whole file; reading it again with VTK, which parses ASCII numbers one by one, would
-  cost twice the walk (BENCHMARKS.md, "Parsing").  The walk parses each numeric block in one pyarrow
-  call (C++, correctly rounded, the C syntax only), after checking the block's characters;
-  tests/test_vtk_speed.py asserts that on every ASCII dump in tests/data these are pyvista's numbers,
-  value for value.  :func:`read_mesh_vtk` still returns what VTK reads (pyvista's PolyData), checked
-  against the walk.
+- BINARY: each block is one ``np.frombuffer`` of the bytes the walk has just measured (big-endian, the
+  declared type), so checking and decoding are the same pass.  VTK is not needed to read them: the
+  second read by VTK (the vtkDataSetReader ``pyvista.read`` sets up) that this module used to make took
+  over twice the walk's time per platen dump, and importing pyvista 0.8 s per process (in each worker of
+  a pool too): ``demdeck table`` took twice as long as a bare pyvista loop (BENCHMARKS.md, "Parsing").
+- ASCII: the walk parses each numeric block in one pyarrow call (C++, correctly rounded, the C syntax
+  only), after checking the block's characters.
+
+VTK stays the reader of record in the tests: on every dump in tests/data, ASCII and binary, the walk's
+points, cells and arrays equal VTK's value for value, and the tables (:func:`mesh_stress`,
+:func:`read_particles_vtk`) equal the ones computed from what VTK reads (tests/parsers/test_vtk_speed.py,
+tests/parsers/test_vtk_one_pass.py).  :func:`check_against_vtk` runs that check on any file;
+:func:`read_mesh_vtk` returns what VTK reads (pyvista's PolyData), checked against the walk.  Neither is
+on the path of the tables: this module imports no pyvista and no VTK (and pyarrow for ASCII dumps only).
 
 Numbers are held as their declared type holds them: ``float`` (POINTS) in single precision; integers
 exact, in the range of their type and within 2**53 (exact in the tables' float64) and, in ASCII,
@@ -48,7 +52,8 @@ blown-up run) are read as such in both formats.
 Series (:func:`mesh_stress_series`, :func:`read_particles_series`) large enough to pay for it are read
 by a pool of workers, one per core: threads for particle dumps (their time is pyarrow's, which runs
 without the GIL, and a process would have to send the large arrays back through a pipe), processes
-for mesh dumps (small files: their time is the walk's Python, their results a few numbers).
+for mesh dumps (small files: their time is the walk's Python, their results a few numbers), and only
+for series expected to take :data:`PROCESS_FACTOR` times longer than a pool of threads needs.
 
 Strictness the fuzz tests (tests/test_fuzz_parsers.py) showed is needed: the version line must read
 ``# vtk DataFile Version M.m`` (on one it cannot parse, VTK 9 falls back to the old cell layout and
@@ -70,17 +75,18 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..errors import ParseError
-from . import bad_char, is_float, series, step_from_name
+from .common import bad_char, is_float, series, step_from_name
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["MeshStress", "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk",
-           "read_particles_series", "vtk_kind", "validate_legacy_vtk", "LegacyVtk"]
+           "read_particles_series", "vtk_kind", "validate_legacy_vtk", "check_against_vtk", "LegacyVtk"]
 
 _TYPES = {
     "float": "f4", "double": "f8", "int": "i4", "unsigned_int": "u4", "long": "i8",
@@ -138,6 +144,9 @@ class _Ascii:
     """
 
     def __init__(self, path: Path, data: bytes, start: int, first_line: int):
+        import pyarrow as pa  # here, not at the top: binary dumps (demdeck's) never need it
+        import pyarrow.compute as pc
+
         self.path = path
         self.body = memoryview(data)[start:]  # UTF-8; first_line is its first line
         self.first_line = first_line
@@ -203,6 +212,9 @@ class _Ascii:
         if left < n:
             self.i = self.n
             self.fail(f"{what}: {n} values declared, the file ends after {left} (truncated)")
+        import pyarrow as pa
+        import pyarrow.compute as pc
+
         chunk = self.toks.slice(self.i, n)
         offsets = np.frombuffer(chunk.buffers()[1], dtype=np.int64)
         chars = chunk.buffers()[2][offsets[chunk.offset]:offsets[chunk.offset + n]].to_pybytes() if n else b""
@@ -309,11 +321,13 @@ class _Binary:
         return arr
 
 
-def _indices(stream, arr: np.ndarray, what: str) -> np.ndarray:
+def _indices(stream, arr: np.ndarray, dtype: str, what: str) -> np.ndarray:
     """Cell offsets or point indices as int64: finite whole numbers in range (a damaged type may have made
-    them floats)."""
-    if len(arr) and (not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > 2**62) or np.any(arr != np.round(arr))):
-        stream.fail(f"{what}: values that are not cell or point indices")
+    them floats; an integer type holds only whole numbers, so only its range is checked)."""
+    if len(arr):
+        lo, hi = float(arr.min()), float(arr.max())  # NaN if any is NaN
+        if not (-2**62 <= lo and hi <= 2**62) or (dtype[0] not in "iu" and np.any(arr != np.round(arr))):
+            stream.fail(f"{what}: values that are not cell or point indices")
     return arr.astype(np.int64)
 
 
@@ -414,11 +428,12 @@ def validate_legacy_vtk(path: str | os.PathLike) -> LegacyVtk:
             if new_cells:
                 if s.word("OFFSETS").upper() != "OFFSETS":
                     s.fail(f"{kw}: expected OFFSETS")
-                offsets = _indices(s, s.values(a, _dtype(s, s.word("offsets type")), f"{kw} OFFSETS"), "OFFSETS")
+                dt = _dtype(s, s.word("offsets type"))
+                offsets = _indices(s, s.values(a, dt, f"{kw} OFFSETS"), dt, "OFFSETS")
                 if s.word("CONNECTIVITY").upper() != "CONNECTIVITY":
                     s.fail(f"{kw}: expected CONNECTIVITY")
-                conn = _indices(s, s.values(b, _dtype(s, s.word("connectivity type")), f"{kw} CONNECTIVITY"),
-                                "CONNECTIVITY")
+                dt = _dtype(s, s.word("connectivity type"))
+                conn = _indices(s, s.values(b, dt, f"{kw} CONNECTIVITY"), dt, "CONNECTIVITY")
                 if a == 0 or offsets[0] != 0 or np.any(np.diff(offsets) < 0) or offsets[-1] != b:
                     s.fail(f"{kw}: OFFSETS do not describe the {b} CONNECTIVITY entries")
             else:
@@ -608,11 +623,13 @@ def _mesh_dump(ref: LegacyVtk) -> LegacyVtk:
     return ref
 
 
-def _of_record(ref: LegacyVtk) -> LegacyVtk:
-    """The walk, its numbers now those of record (see the module docstring): for a BINARY dump, VTK
-    reads it and must give the walk's numbers; an ASCII dump's are the walk's own."""
-    if ref.binary:
-        _check_same(ref.path, ref, _vtk_read(ref.path))
+def check_against_vtk(path: str | os.PathLike) -> LegacyVtk:
+    """The walk of a file, checked against VTK's legacy reader value for value (points, cells, every
+    array); raises ParseError where they differ.  Reads the file twice (the walk, then VTK): the readers
+    of this module never call it; the tests run it on every dump in tests/data."""
+    path = Path(path)
+    ref = validate_legacy_vtk(path)
+    _check_same(path, ref, _vtk_read(path))
     return ref
 
 
@@ -660,7 +677,7 @@ def triangle_areas(points: np.ndarray, conn: np.ndarray) -> np.ndarray:
 def mesh_stress(path: str | os.PathLike) -> MeshStress:
     """Area-weighted normal and shear stress, total area and cell count of one mesh dump."""
     path = Path(path)
-    ref = _of_record(_mesh_dump(validate_legacy_vtk(path)))
+    ref = _mesh_dump(validate_legacy_vtk(path))
     points, cd, conn = ref.points, ref.cell_data, ref.cells["POLYGONS"][1]
     if "area" in cd:
         area = np.asarray(cd["area"], dtype=np.float64)
@@ -684,11 +701,15 @@ def mesh_stress(path: str | os.PathLike) -> MeshStress:
 
 
 #: what reading a dump costs, roughly, per file and per byte (ASCII; binary costs about half per byte),
-#: and the least work, in seconds, worth a pool of workers: on a series expected to take less, starting
-#: the pool (about 30 ms for two processes) and sharing out the files cost about what it saves
-#: (see BENCHMARKS.md, "Parsing")
+#: and the least work, in seconds, worth a pool of threads: on a series expected to take less, starting
+#: the pool and sharing out the files cost about what it saves (see BENCHMARKS.md, "Parsing").  A pool
+#: of processes needs PROCESS_FACTOR times that: forking two workers and collecting their results costs
+#: about 70 ms here, about what 200 platen dumps take to read now that each is read once, and on a busy
+#: machine (a sweep beside it) the workers only wait for cores: a 606-dump series took 0.55 s serially
+#: and 0.70 s on two processes at a load of 4 on 2 cores
 READ_COST_S = (0.5e-3, 10e-9)
 PARALLEL_MIN_S = 0.1
+PROCESS_FACTOR = 5
 
 
 def _items(files: str | list[tuple[int, Path]], base: str | os.PathLike) -> list[tuple[int, Path]]:
@@ -722,7 +743,8 @@ def _map_files(fn, paths: list[Path], workers: int | None, *, threads: bool = Fa
     inherit what this process has loaded and the caller's script is not imported again).
     """
     workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 2 or len(paths) < 2 or _expected_s(paths) < PARALLEL_MIN_S:
+    least = PARALLEL_MIN_S * (1 if threads else PROCESS_FACTOR)
+    if workers < 2 or len(paths) < 2 or _expected_s(paths) < least:
         return [fn(p) for p in paths]
     if threads:
         with ThreadPoolExecutor(min(workers, len(paths))) as pool:
@@ -751,6 +773,8 @@ def mesh_stress_series(files: str | list[tuple[int, Path]], base: str | os.PathL
     shear_stress_pa, area_m2, n_cells.  A large series is read by ``workers`` processes (default: one
     per core; 1 reads it here); a damaged file raises the ParseError naming it, as a serial read does.
     """
+    import pandas as pd
+
     items = _items(files, base)
     stresses = _map_files(mesh_stress, [p for _, p in items], workers)
     rows = [(step, ms.normal_stress_pa, ms.shear_stress_pa, ms.area_m2, ms.n_cells)
@@ -788,7 +812,6 @@ def _particles(path: str | os.PathLike, require_attributes: bool = True) -> tupl
             raise ParseError(path, "particle dump must have one VERTICES cell per point")
         if require_attributes and not ref.point_data:
             raise ParseError(path, "particle dump has no attribute arrays (truncated after its cells?)")
-        _of_record(ref)
     return ref.points.reshape(n, 3), ref.point_data
 
 
@@ -803,6 +826,8 @@ def read_particles_vtk(path: str | os.PathLike, *, require_attributes: bool = Tr
     A file with points but no attribute arrays is refused (``require_attributes``): a file cut right
     after its cell section is otherwise indistinguishable from a dump of positions only.
     """
+    import pandas as pd
+
     return pd.DataFrame(_columns(step_from_name(path), *_particles(path, require_attributes)), copy=False)
 
 
@@ -812,6 +837,8 @@ def read_particles_series(files: str | list[tuple[int, Path]], base: str | os.Pa
     before any particle exists add no rows).  ``files`` and ``workers`` as for
     :func:`mesh_stress_series`.  Raises ParseError naming a file whose arrays differ from the others'.
     """
+    import pandas as pd
+
     items = _items(files, base)
     read = _map_files(_particles, [p for _, p in items], workers, threads=True)
     full = [(step, p, pts, data) for (step, p), (pts, data) in zip(items, read) if len(pts)]
