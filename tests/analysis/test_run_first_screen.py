@@ -60,12 +60,11 @@ def test_quiet_prints_only_warnings(tmp_path):
 
 
 def test_an_unsettled_stage_is_printed_apart(tmp_path):
-    proc = run_cli("run", SMOKE, "--out", tmp_path / "r", "--set",
-                   'stages=[{name="fill", steps=100}, {name="load", steps=3000, closure_stress_psi=2000}]',
+    proc = run_cli("run", SMOKE, "--out", tmp_path / "r", "--set", "walls.servo.kp=0.01",   # a slow servo
                    check=True)
     assert "Response per loading stage" not in proc.stdout
     rows = _table_rows(proc.stdout, "Unsettled stages")
     assert rows[0][:4] == ["stage", "closure psi", "closure MPa", "held MPa"]
     assert rows[2][0] == "load" and rows[2][-1] == "False"
     assert float(rows[2][3]) < 0.9 * float(rows[2][2])
-    assert "unsettled" in proc.stderr
+    assert "not an answer" in proc.stderr

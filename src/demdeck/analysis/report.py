@@ -1,164 +1,381 @@
-"""``write_report(DIR)`` -> ``DIR/report/``: ``report.md`` and ``report.html`` (the same tables), the
-figures in ``figures/``, and the numbers behind the tables in SI units in ``plateaus.csv`` (per case,
-stage and wall), ``compaction.csv`` (per case and stage) and ``cost.csv`` (per case). All numbers come
-from ``collected.parquet`` (written afresh first) through :func:`demdeck.tables.plateaus`:
+"""``write_report(DIR)`` -> ``DIR/report/``: the report of a study directory, or of one run directory.
 
-- plateau stresses: ``tables.plateaus`` windows (the last half of each stage's rows once the servo
-  has settled); normal = the every-step averaged wall force over the wall area, shear = the mean of
-  the VTK shear stress over the dumps in the same window (NaN without VTK dumps, e.g. on LAMMPS);
-- wall gap = |servo wall position (mean over the window) - the opposite wall's|, the opposite wall
-  being the wall on the servo's axis that it moves toward (a mesh, a plane, else the domain bound);
-  wall strain = 1 - gap / gap0 with gap0 the gap at step 0 (the positions in the scene);
-  packing fraction = particle volume / (servo wall area x gap), particle volume from the last particle
-  dump when there is one, else particles (the engine's count) x the mean grain volume of the mix;
-- cost: the engine's wall time, steps, particles, ranks, and particle-steps per second per core.
+``report.html`` is one self-contained file (figures embedded as base64 data URIs: it can be mailed);
+``report.md`` holds the same tables and links the PNG figures in ``figures/``. It leads with the answer:
+
+1. the summary table: a row per proppant x diameter (x any other swept setting), porosity in the core
+   and conductivity (md.ft) at each closure stress (psi), mean +/- standard deviation over the group's
+   replicates where it has several, and the servo check held/target (the worst stage);
+2. the loading stages whose servo never settled, in their own table: they are not an answer and are in
+   no figure;
+3. figures of porosity (core), strain and conductivity (log scale) versus closure stress (psi, MPa on
+   the top axis), a line per proppant and a panel per diameter (bars: standard deviation over
+   replicates), and the platen stress versus time (psi, MPa on the right axis);
+4. the spread over replicates, every case's response per stage, cases and cost, failed cases, ParaView
+   collections, and last the long per-wall plateau table.
+
+Every response number is the run's own response table (analysis/response.py: one implementation per
+quantity), gathered by ``sweep.collect`` (``response.parquet``, ``response_stats.parquet``); the report
+adds no physics. Beside the report: ``summary.csv`` (the summary table in SI and psi), ``plateaus.csv``
+(per case, stage and wall: ``tables.plateaus`` windows, normal stress = the every-step averaged wall force
+over the wall area, shear = the mean VTK shear stress over the same window) and ``cost.csv`` (per case:
+wall time, steps, particles, ranks, particle-steps per second per core).
 
 ``write_pvd(case_dir)`` converts each dump series of a case (mesh VTK, particle VTK or LAMMPS text
 dumps, STL wall snapshots) to XML PolyData (ParaView's PVD collections read only XML VTK files) in
 ``case_dir/paraview/`` and writes one ``<series>.pvd`` per series with the physical time
 (step x dt) of each file.
+
+``first_screen(table, response)`` is what ``demdeck run`` prints: the plateaus and the response per stage.
 """
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from demdeck.engines.manifest import MANIFEST, Manifest, load_manifest
 from demdeck.errors import DemError
 from demdeck.parsers.dump import read_lammps_dump
-from demdeck.sweep.collect import CASE_COLUMNS, Collected, collect
-from demdeck.sweep.state import CASE_JSON, CASES_DIR, SPECS_DIR, read_json, read_study_dir
+from demdeck.scene.model import PSI_PA
+from demdeck.sweep.collect import (ANSWERED, CASE_COLUMNS, collect, group_columns,
+                                   mean_diameter, response_stats)
+from demdeck.sweep.state import CASES_DIR, STUDY_JSON, read_json, read_study_dir
 
 REPORT_DIR = "report"
+#: table cells longer than this are cut (with an ellipsis; the CSV files hold every value)
+CELL_WIDTH = 48
+#: a summary cell whose stage settled but whose quantity is not defined (NaN in every replicate)
+UNDEFINED = "—"
+#: the quantities of the spread-over-replicates table (every quantity is in response_stats.csv)
+SPREAD_QUANTITIES = ("porosity_core", "strain", "coordination_number", "conductivity_md_ft")
 
 
-# ---------------------------------------------------------------- summaries
-def _pick(df: pd.DataFrame, *names: str) -> str:
-    for n in names:
-        if n in df.columns:
-            return n
-    raise KeyError(names[0])
+def _manifest(case_dir: Path) -> Manifest | None:
+    """The case's manifest; None where it has none (a case that never started)."""
+    return load_manifest(case_dir) if (case_dir / MANIFEST).is_file() else None
 
 
-def _geometry(spec: dict, manifest: dict) -> dict | None:
-    """Servo wall name, its initial position, the opposite wall's position and the servo wall area."""
-    scene = spec.get("scene") or {}
-    walls = scene.get("walls") or {}
-    servo = walls.get("servo")
-    if not servo:
-        return None
-    meshes = {m["name"]: m for m in walls.get("meshes", [])}
-    sm = meshes.get(servo["mesh"])
-    if sm is None or sm.get("position_m") is None:
-        return None
-    axis, pos0, direction = sm.get("axis", "z"), float(sm["position_m"]), int(servo.get("direction", -1))
-    cands = [float(m["position_m"]) for n, m in meshes.items()
-             if n != sm["name"] and m.get("axis", "z") == axis and m.get("position_m") is not None]
-    cands += [float(p["position_m"]) for p in walls.get("planes", []) if p["axis"] == axis]
-    ahead = [p for p in cands if (p - pos0) * direction > 0]
-    i = "xyz".index(axis)
-    bound = scene["domain"]["lo_m" if direction < 0 else "hi_m"][i]
-    opposite = min(ahead, key=lambda p: abs(p - pos0)) if ahead else float(bound)
-    area = next((w["area_m2"] for w in manifest.get("walls", []) if w.get("name") == sm["name"]), None)
-    return {"servo": sm["name"], "pos0": pos0, "opposite": opposite, "area_m2": area}
+def _mpa_to_psi(v):
+    return np.asarray(v, dtype=float) * 1e6 / PSI_PA
 
 
-def _particle_volume(case_dir: Path, spec: dict, manifest: dict, particles) -> tuple[float, str]:
-    from demdeck.parsers import group_series
-
-    dumps = group_series(case_dir / "post", "vtk").get("particles")
-    if dumps:
-        try:
-            from demdeck.parsers.vtk import read_particles_vtk
-
-            p = read_particles_vtk(dumps[-1][1])
-            if len(p) and "radius" in p.columns:
-                return float((4.0 / 3.0 * math.pi * p["radius"] ** 3).sum()), "particle dump"
-        except DemError:
-            pass
-    txt = (manifest.get("particle_dumps") or {}).get("pattern")
-    if txt:
-        from demdeck.parsers import series
-
-        items = series(txt, case_dir)
-        if items:
-            p = read_lammps_dump(items[-1][1])
-            if p is not None and len(p) and "radius" in p.columns:
-                return float((4.0 / 3.0 * math.pi * p["radius"] ** 3).sum()), "particle dump"
-    if not particles:
-        return math.nan, ""
-    from demdeck.physics import mean_particle_volume
-    from demdeck.scene.load import scene_from_dict
-
-    return float(particles) * mean_particle_volume(scene_from_dict(spec["scene"])), "count x mean volume"
+def _psi_to_mpa(v):
+    return np.asarray(v, dtype=float) * PSI_PA / 1e6
 
 
+# ---------------------------------------------------------------- what a report is made of
 @dataclass
-class Summary:
-    plateaus: pd.DataFrame       # case, stage, wall
-    compaction: pd.DataFrame     # case, stage
-    cost: pd.DataFrame           # case
+class Inputs:
+    title: str
+    intro: list[str]             # paragraphs
+    cases: pd.DataFrame          # one row per case (case columns, parameters, state, cost)
+    stress: pd.DataFrame         # every answered case's stress rows, led by the case columns
+    response: pd.DataFrame       # every answered case x loading stage, led by the case columns
+    stats: pd.DataFrame          # group x stage x quantity: n, mean, std, min, max
+    params: list[str]
+    case_dirs: dict[str, Path]   # answered cases
+    out_dir: Path
+
+    @property
+    def lead(self) -> list[str]:
+        return list(CASE_COLUMNS) + self.params
 
 
-def summarize(study_dir: str | Path, collected: Collected, fraction: float = 0.5) -> Summary:
+def _study_inputs(study_dir: Path) -> Inputs:
+    data = read_study_dir(study_dir)
+    col = collect(study_dir)
+    cases = col.cases
+    counts = cases["state"].value_counts().to_dict()
+    intro = (f"Study **{data.get('name')}**" + (f": {data.get('description')}" if data.get("description") else "")
+             + f". {len(cases)} cases: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in
+                                                       ("done", "unsettled", "failed", "running", "pending")) + ".")
+    axes = data.get("axes") or {}
+    if axes:
+        intro += " Axes: " + "; ".join(f"`{k}` = {json.dumps(v)}" for k, v in axes.items()) + "."
+    if "replicate" in col.param_columns:
+        n = int(cases["replicate"].max()) + 1
+        intro += (f" Each case is repeated over {n} insertion seeds (`replicates = {n}`): numbers are "
+                  f"the mean ± the sample standard deviation over the replicates.")
+    answered = cases.loc[cases["state"].isin(ANSWERED), "case_id"]
+    return Inputs(title=f"{data.get('name')} report", intro=[intro], cases=cases, stress=col.table,
+                  response=col.response, stats=col.response_stats, params=col.param_columns,
+                  case_dirs={c: study_dir / CASES_DIR / c for c in answered}, out_dir=study_dir / REPORT_DIR)
+
+
+def _run_inputs(run_dir: Path) -> Inputs:
+    from demdeck.analysis.response import response_table
+    from demdeck.tables import read_stress_table, stress_table
+
+    meta = read_json(run_dir / "scene.json") or {}
+    scene = meta.get("scene") or {}
+    result = read_json(run_dir / "result.json") or {}
+    status = result.get("status")
+    state = ("unsettled" if result.get("answer") == "unsettled" else "done") if status == "completed" else (
+        "failed" if status else "pending")
+    engine = result.get("engine") or meta.get("engine") or ""
+    case_id = run_dir.resolve().name
+    row = {"case_id": case_id, "scene_id": meta.get("scene_id"), "engine": engine,
+           "proppant": (scene.get("material") or {}).get("proppant"),
+           "diameter_m": mean_diameter(scene) if scene.get("particles") else math.nan,
+           "state": state, "reason": result.get("reason") or "", "wall_s": result.get("wall_s"),
+           "steps": result.get("steps_completed"), "total_steps": result.get("total_steps"),
+           "particles": result.get("particles"), "np": result.get("np"), "predicted_wall_s":
+               (meta.get("estimate") or {}).get("predicted_wall_s"), "engine_version": result.get("engine_version")}
+    cases = pd.DataFrame([row])
+    lead = list(CASE_COLUMNS)
+    try:
+        stress = (read_stress_table(run_dir / "stress.parquet") if (run_dir / "stress.parquet").is_file()
+                  else stress_table(run_dir))
+    except DemError:
+        stress = pd.DataFrame()
+    try:
+        response = (pd.read_parquet(run_dir / "response.parquet") if (run_dir / "response.parquet").is_file()
+                    else response_table(run_dir, stress if len(stress) else None))
+    except (DemError, OSError, ValueError, KeyError):
+        response = pd.DataFrame()
+    for df in (stress, response):
+        if len(df):
+            for k in reversed(lead):
+                df.insert(0, k, row[k])
+    if len(response):
+        response["settled"] = response["settled"].astype(bool)
+    stats = response_stats(response, []) if len(response) else pd.DataFrame()
+    intro = (f"Run **{run_dir}**: scene **{scene.get('name')}** ({meta.get('scene_id')}) on {engine}"
+             + (f" ({result.get('engine_version')})" if result.get("engine_version") else "")
+             + f", {row['particles']} grains, {row['steps']} steps"
+             + (f" in {row['wall_s']:.1f} s" if row["wall_s"] else "") + f"; state: {state}"
+             + (f" ({row['reason']})" if row["reason"] else "") + ".")
+    return Inputs(title=f"{scene.get('name') or case_id} run report", intro=[intro], cases=cases,
+                  stress=stress, response=response, stats=stats, params=[],
+                  case_dirs={case_id: run_dir} if state in ANSWERED or len(stress) else {},
+                  out_dir=run_dir / REPORT_DIR)
+
+
+# ---------------------------------------------------------------- tables
+def plateau_rows(stress: pd.DataFrame, lead: list[str], fraction: float = 0.5) -> pd.DataFrame:
+    """Per case, stage and wall: the tables.plateaus window's normal stress (every-step averaged force
+    over the area, its std, the VTK mean), the mean VTK shear stress over the window, the target and
+    held/target."""
     from demdeck.tables import plateaus
 
-    study_dir = Path(study_dir)
-    t = collected.table
-    lead = list(CASE_COLUMNS) + collected.param_columns
-    plat_rows, comp_rows = [], []
-    for cid, sub in t.groupby("case_id", sort=False):
-        meta = {k: sub[k].iloc[0] for k in lead}
-        stress = sub.drop(columns=lead)
-        pl = plateaus(stress, fraction=fraction)
-        if pl.empty:
-            continue
-        c_mean = _pick(pl, "mean_normal_stress_pa", "mean_normal_stress_pa_mean")
-        c_std = _pick(pl, "mean_normal_stress_std_pa", "mean_normal_stress_pa_std")
-        c_vtk = _pick(pl, "normal_stress_pa", "normal_stress_pa_mean")
-        case_dir = study_dir / CASES_DIR / cid
-        spec = read_json(study_dir / SPECS_DIR / f"{cid}.json") or {}
-        manifest = read_json(case_dir / "outputs.json") or {}
-        outcome = read_json(case_dir / CASE_JSON) or {}
-        geo = _geometry(spec, manifest)
-        vol, vol_source = _particle_volume(case_dir, spec, manifest, outcome.get("particles")) if geo else (math.nan, "")
+    rows = []
+    if stress.empty:
+        return pd.DataFrame()
+    groups = stress.groupby("case_id", sort=False) if "case_id" in stress else [(None, stress)]
+    for _, sub in groups:
+        meta = {k: sub[k].iloc[0] for k in lead if k in sub}
+        own = sub.drop(columns=[k for k in lead if k in sub])
+        pl = plateaus(own, fraction=fraction)
+        # the stage's target on every wall (the stress table carries it on the servo wall only)
+        stage_target = pl.groupby("stage")["target_stress_pa"].max()
+        pl["target_stress_pa"] = pl["stage"].map(stage_target)
+        pl["relative_error"] = (pl["mean_normal_stress_pa"] - pl["target_stress_pa"]) / pl["target_stress_pa"]
         for r in pl.itertuples(index=False):
-            w = stress[(stress["stage"] == r.stage) & (stress["wall"] == r.wall)
-                       & (stress["step"] >= r.first_step) & (stress["step"] <= r.last_step)]
+            w = own[(own["stage"] == r.stage) & (own["wall"] == r.wall)
+                    & (own["step"] >= r.first_step) & (own["step"] <= r.last_step)]
             shear = w["shear_stress_pa"].astype(float)
-            plat_rows.append(meta | {
+            rows.append(meta | {
                 "stage": r.stage, "wall": r.wall, "first_step": int(r.first_step), "last_step": int(r.last_step),
-                "n_rows": int(r.n_rows), "normal_stress_pa": getattr(r, c_mean),
-                "normal_stress_std_pa": getattr(r, c_std), "vtk_normal_stress_pa": getattr(r, c_vtk),
+                "settled_step": int(r.settled_step), "n_rows": int(r.n_rows),
+                "normal_stress_pa": r.mean_normal_stress_pa, "normal_stress_psi": r.mean_normal_stress_pa / PSI_PA,
+                "normal_stress_std_pa": r.mean_normal_stress_std_pa, "vtk_normal_stress_pa": r.normal_stress_pa,
                 "shear_stress_pa": float(shear.mean()) if shear.notna().any() else math.nan,
                 "n_vtk_dumps": int(shear.notna().sum()), "target_stress_pa": r.target_stress_pa,
-                "relative_error": r.relative_error})
-            if geo is not None and r.wall == geo["servo"]:
-                pos = w["wall_position_m"].astype(float)
-                gap0 = abs(geo["pos0"] - geo["opposite"])
-                gap = abs(float(pos.mean()) - geo["opposite"]) if pos.notna().any() else math.nan
-                area = geo["area_m2"] or math.nan
-                comp_rows.append(meta | {
-                    "stage": r.stage, "target_stress_pa": r.target_stress_pa,
-                    "normal_stress_pa": getattr(r, c_mean), "wall_gap_m": gap, "initial_gap_m": gap0,
-                    "wall_strain": 1.0 - gap / gap0 if gap0 > 0 else math.nan,
-                    "packing_fraction": vol / (area * gap) if gap and area and np.isfinite(gap) else math.nan,
-                    "particle_volume_m3": vol, "particle_volume_source": vol_source})
-    cost = collected.cases.copy()
-    per = []
-    for r in cost.itertuples(index=False):
-        ok = r.wall_s and r.steps and r.particles and r.np
-        per.append(float(r.particles) * float(r.steps) / (float(r.wall_s) * float(r.np)) if ok else math.nan)
-    cost["particle_steps_per_core_s"] = per
-    return Summary(pd.DataFrame(plat_rows), pd.DataFrame(comp_rows), cost)
+                "target_stress_psi": r.target_stress_pa / PSI_PA,
+                "held_over_target": r.mean_normal_stress_pa / r.target_stress_pa, "relative_error": r.relative_error})
+    return pd.DataFrame(rows)
 
+
+def _loading(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows of loading stages (a servo target), or all rows when no stage has one."""
+    if df.empty or "target_stress_pa" not in df or df["target_stress_pa"].isna().all():
+        return df
+    stages = set(df.loc[df["target_stress_pa"].notna(), "stage"])
+    return df[df["stage"].isin(stages)]
+
+
+def _fmt(v, digits: int = 4) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _text_table(df: pd.DataFrame, cols: list[tuple]) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of formatted cells: cols = (column, header, scale[, digits]); numbers scaled, then
+    `digits` (default 4) significant digits."""
+    header = [c[1] for c in cols]
+    rows = []
+    for _, r in df.iterrows():
+        cells = []
+        for c in cols:
+            name, _, scale = c[:3]
+            digits = c[3] if len(c) > 3 else 4
+            v = r.get(name)
+            if scale != 1 and isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                v = float(v) * scale
+            text = _fmt(v, digits)
+            cells.append(text if len(text) <= CELL_WIDTH else text[:CELL_WIDTH - 1] + "…")
+        rows.append(cells)
+    return header, rows
+
+
+def _md(header, rows) -> str:
+    esc = lambda s: s.replace("|", "\\|")  # noqa: E731
+    cells = [[esc(h) for h in header]] + [[esc(c) for c in row] for row in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    return "\n".join([line(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+                     + [line(r) for r in cells[1:]]) + "\n"
+
+
+def _html_table(header, rows) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "\n".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows)
+    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>\n"
+
+
+def _psi_key(psi: float) -> float:
+    return round(float(psi), 3)
+
+
+def _psi_label(psi: float) -> str:
+    return f"{psi:.0f} psi" if abs(psi - round(psi)) < 1e-6 else f"{psi:.4g} psi"
+
+
+def _display_columns(response: pd.DataFrame, params: list[str]) -> tuple[list[str], list[str]]:
+    """(group columns, the ones a reader is shown): proppant and diameter always, the others (engine, a
+    swept value) only where they vary."""
+    keys = group_columns(params)
+    shown = ["proppant", "diameter_m"] + [k for k in keys if k not in ("proppant", "diameter_m")
+                                          and k not in ("material.proppant", "particles.diameters_m")
+                                          and k in response and response[k].astype(str).nunique(dropna=False) > 1]
+    return keys, shown
+
+
+def _fmt_spread(v: float) -> str:
+    """A standard deviation to 2 significant digits, without an exponent (130, not 1.3e+02)."""
+    if not np.isfinite(v) or v == 0:
+        return _fmt(v)
+    text = f"{v:.2g}"
+    if "e" in text:
+        text = f"{float(text):.0f}" if abs(v) >= 1 else f"{v:.{1 - math.floor(math.log10(abs(v)))}f}"
+    return text
+
+
+def _mean_pm(values: pd.Series, digits: int) -> str:
+    v = values.astype(float).dropna()
+    if v.empty:
+        return ""
+    if len(v) == 1:
+        return _fmt(float(v.iloc[0]), digits)
+    return f"{_fmt(float(v.mean()), digits)} ± {_fmt_spread(float(v.std(ddof=1)))}"
+
+
+def summary_table(response: pd.DataFrame, params: list[str]) -> tuple[tuple[list[str], list[list[str]]],
+                                                                       pd.DataFrame]:
+    """The answer: a row per group (proppant x diameter x ...), porosity (core) and conductivity at
+    each closure stress (settled rows only: mean ± std over replicates; 'unsettled' where no replicate
+    settled), the number of replicates and held/target of the worst settled stage. Returns the formatted
+    (header, rows) and the numbers (SI and psi) as a frame."""
+    keys, shown = _display_columns(response, params)
+    stresses = sorted({_psi_key(p) for p in response["closure_stress_psi"].dropna()})
+    header = [("diameter mm" if k == "diameter_m" else k) for k in shown] + ["n"]
+    header += [f"porosity (core) at {_psi_label(p)}" for p in stresses]
+    header += [f"conductivity md·ft at {_psi_label(p)}" for p in stresses]
+    header += ["servo held/target (worst stage)"]
+    rows, frame = [], []
+    for key, g in response.groupby(keys, sort=False, dropna=False):
+        meta = dict(zip(keys, key if isinstance(key, tuple) else (key,)))
+        cells = [_fmt(meta[k] * 1e3) if k == "diameter_m" else _fmt(meta[k]) for k in shown]
+        cells.append(str(g["case_id"].nunique()))
+        rec = meta | {"n": int(g["case_id"].nunique())}
+        psi = g["closure_stress_psi"].map(_psi_key)
+        for q, digits in (("porosity_core", 3), ("conductivity_md_ft", 4)):
+            for p in stresses:
+                at = g[psi == p]
+                ok = at[at["settled"]]
+                cells.append((_mean_pm(ok[q], digits) or UNDEFINED) if len(ok) else ("unsettled" if len(at) else ""))
+                v = ok[q].astype(float)
+                rec[f"{q}_{p:g}psi_mean"] = float(v.mean()) if len(v) else math.nan
+                rec[f"{q}_{p:g}psi_std"] = float(v.std(ddof=1)) if len(v) > 1 else math.nan
+        ok = g[g["settled"]]
+        ratio = (ok["held_stress_pa"] / ok["closure_stress_pa"]).astype(float).dropna()
+        worst = float(ratio.iloc[int(np.argmax(np.abs(ratio.to_numpy() - 1.0)))]) if len(ratio) else math.nan
+        cells.append(_fmt(worst, 4))
+        rec["held_over_target_worst"] = worst
+        rows.append(cells)
+        frame.append(rec)
+    return (header, rows), pd.DataFrame(frame)
+
+
+def spread_table(stats: pd.DataFrame, response: pd.DataFrame, params: list[str]):
+    """Per group x stage x quantity of SPREAD_QUANTITIES with more than one settled replicate: n, mean,
+    std, range, the relative std and the replicates a 1 % answer needs, n_1% = (2 s / (0.01 mean))^2 (a 95 %
+    confidence half-width of 1 % of the mean)."""
+    _, shown = _display_columns(response, params)
+    s = stats[stats["quantity"].isin(SPREAD_QUANTITIES) & (stats["n"] > 1)].copy()
+    if s.empty:
+        return None
+    s["rel_std"] = s["std"] / s["mean"].abs()
+    s["n_for_1pct"] = [f"{int(v)}" if np.isfinite(v) else "" for v in
+                       np.ceil((2.0 * s["std"] / (0.01 * s["mean"].abs())) ** 2)]
+    s["range"] = [f"{_fmt(a)} – {_fmt(b)}" for a, b in zip(s["min"], s["max"])]
+    s["std_text"] = [_fmt_spread(v) for v in s["std"]]
+    cols = [(k, "diameter mm" if k == "diameter_m" else k, 1e3 if k == "diameter_m" else 1) for k in shown]
+    cols += [("stage", "stage", 1), ("closure_stress_psi", "closure psi", 1), ("quantity", "quantity", 1),
+             ("n", "n", 1), ("mean", "mean", 1), ("std_text", "std", 1), ("range", "range (min – max)", 1),
+             ("rel_std", "std / mean", 1, 2), ("n_for_1pct", "replicates for ±1 %", 1)]
+    return _text_table(s, cols)
+
+
+# ---------------------------------------------------------------- the first screen of `demdeck run`
+def first_screen(table: pd.DataFrame | None, response: pd.DataFrame | None) -> str:
+    """What `demdeck run` prints: the plateau of each loading stage per wall (held stress in psi and
+    MPa against the target) and the response per stage; unsettled stages in a table of their own."""
+    out = []
+    if table is not None and len(table):
+        pl = _loading(plateau_rows(table, []))
+        if len(pl):
+            pl = pl.astype({"settled_step": object})
+            pl.loc[pl["settled_step"] == -1, "settled_step"] = "never"
+            out.append("Plateaus (each loading stage's held load per wall, averaged over every step once the "
+                       "servo settled):\n\n")
+            out.append(_md(*_text_table(pl, [
+                ("stage", "stage", 1), ("wall", "wall", 1), ("normal_stress_psi", "held psi", 1),
+                ("normal_stress_pa", "held MPa", 1e-6), ("normal_stress_std_pa", "± std MPa", 1e-6, 2),
+                ("target_stress_psi", "target psi", 1), ("held_over_target", "held/target", 1),
+                ("settled_step", "settled at step", 1)])))
+    if response is not None and len(response):
+        cols = [("stage", "stage", 1), ("closure_stress_psi", "closure psi", 1),
+                ("closure_stress_pa", "closure MPa", 1e-6), ("porosity_core", "porosity (core)", 1, 3),
+                ("strain", "strain", 1, 3), ("coordination_number", "coordination", 1, 3),
+                ("conductivity_md_ft", "conductivity md·ft", 1), ("settled", "settled", 1)]
+        ok = response[response["settled"].astype(bool)]
+        bad = response[~response["settled"].astype(bool)]
+        if len(ok):
+            out.append("\nResponse per loading stage (response.csv; formulas in the README):\n\n")
+            out.append(_md(*_text_table(ok, cols)))
+        if len(bad):
+            out.append("\nUnsettled stages: the servo had not reached its target when the stage ended, so "
+                       "these rows are not an answer (lengthen the stage):\n\n")
+            out.append(_md(*_text_table(bad, cols[:3] + [("held_stress_pa", "held MPa", 1e-6)] + cols[3:])))
+    return "".join(out)
 
 # ---------------------------------------------------------------- ParaView
 def write_pvd(case_dir: str | Path) -> list[Path]:
@@ -168,8 +385,8 @@ def write_pvd(case_dir: str | Path) -> list[Path]:
     from demdeck.parsers import group_series, series
 
     case_dir = Path(case_dir)
-    manifest = read_json(case_dir / "outputs.json") or {}
-    dt = manifest.get("dt_s")
+    manifest = _manifest(case_dir)
+    dt = manifest.dt_s if manifest is not None else None
     if not dt:
         return []
     out_dir = case_dir / "paraview"
@@ -182,7 +399,7 @@ def write_pvd(case_dir: str | Path) -> list[Path]:
             groups[prefix] = [(s, p, "vtk") for s, p in items]
     for prefix, items in group_series(post, "stl").items():
         groups.setdefault(prefix, []).extend((s, p, "stl") for s, p in items)
-    pattern = (manifest.get("particle_dumps") or {}).get("pattern")
+    pattern = manifest.particle_dumps.pattern if manifest.particle_dumps else None
     if pattern and pattern.endswith(".txt"):
         groups["particles"] = [(s, p, "lammps") for s, p in series(pattern, case_dir)]
     written = []
@@ -231,158 +448,172 @@ def _as_polydata(path: Path, kind: str, pv):
 
 
 # ---------------------------------------------------------------- figures
-def _groups(cases: pd.DataFrame, params: list[str]) -> tuple[str | None, list[str]]:
-    """Panel column (the diameter, when it varies) and the columns that tell a figure's lines apart."""
-    varying = [k for k in ["engine", "proppant", *params] if k in cases and cases[k].astype(str).nunique() > 1]
-    panel = "diameter_m" if cases["diameter_m"].nunique() > 1 else None
-    line = [k for k in varying if k not in ("particles.diameters_m", "material.proppant")]
-    return panel, line
-
-
-def _label(row, cols: list[str]) -> str:
-    if not cols:
-        return str(row["case_id"])[:8]
-    return ", ".join(str(row[c]) if c in ("proppant", "engine") else f"{c.split('.')[-1]}={row[c]}" for c in cols)
-
-
-def _figures(study_dir: Path, collected: Collected, summary: Summary, fig_dir: Path) -> list[tuple[str, Path]]:
+def _plt():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    t, cases = collected.table, collected.cases[collected.cases["state"] == "done"]
-    if cases.empty:
+    return plt
+
+
+def _missing(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def _line_label(meta: dict, cols: list[str], width: int = 36) -> str:
+    """A figure line's name: the proppant (engine) and any other varying setting the line has (a setting
+    the case does not have is left out), each at most `width` characters."""
+    def short(text: str) -> str:
+        return text if len(text) <= width else text[:width - 1] + "…"
+
+    return ", ".join(short(str(meta[c]) if c in ("proppant", "engine") else f"{c.split('.')[-1]}={meta[c]}")
+                     for c in cols if not _missing(meta[c]))
+
+
+def _panels(df: pd.DataFrame) -> list:
+    return sorted(df["diameter_m"].dropna().unique()) if "diameter_m" in df and df["diameter_m"].nunique() > 1 \
+        else [None]
+
+
+def _panel_title(d) -> str:
+    return f"d = {d * 1e3:.3g} mm" if d is not None and np.isfinite(d) else ""
+
+
+def _sel(df: pd.DataFrame, d) -> pd.DataFrame:
+    return df if d is None else df[df["diameter_m"] == d]
+
+
+def _legend_below(fig, handles, labels, extra_rows: int = 0) -> None:
+    width = max((len(lab) for lab in labels), default=1)
+    ncol = max(1, min(len(labels), 4 if width < 22 else 3 if width < 30 else 2))
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.04 + 0.045 * (math.ceil(len(labels) / ncol) + extra_rows), 1, 1))
+
+
+RESPONSE_FIGURES = (
+    ("porosity_core", "porosity (core)", False, "Porosity in the core versus closure stress"),
+    ("strain", "platen strain since jamming", False, "Strain versus closure stress"),
+    ("conductivity_md_ft", "conductivity (md·ft)", True, "Conductivity (log scale) versus closure stress"),
+)
+
+
+def _response_figures(response: pd.DataFrame, params: list[str], fig_dir: Path) -> list[tuple[str, Path]]:
+    """One figure per quantity of RESPONSE_FIGURES versus closure stress: settled rows only, mean and
+    standard deviation over replicates, a line per proppant (and per other varying setting), a panel
+    per diameter; psi below, MPa on the top axis."""
+    plt = _plt()
+    ok = response[response["settled"].astype(bool)]
+    if ok.empty:
         return []
-    panel, line_cols = _groups(cases, collected.param_columns)
-    panels = sorted(cases[panel].unique()) if panel else [None]
-    lines = list(dict.fromkeys(_label(r, line_cols) for _, r in cases.iterrows()))
+    keys, shown = _display_columns(response, params)
+    line_cols = [k for k in shown if k != "diameter_m"]
+    lines = list(dict.fromkeys(_line_label(dict(zip(keys, k if isinstance(k, tuple) else (k,))), line_cols)
+                               for k, _ in ok.groupby(keys, sort=False, dropna=False)))
     colors = {k: plt.cm.tab10(i % 10) for i, k in enumerate(lines)}
-    servo_wall = {}
-    for cid, sub in t.groupby("case_id", sort=False):
-        s = sub[sub["target_stress_pa"].notna()]["wall"]
-        servo_wall[cid] = s.iloc[0] if len(s) else None
+    panels = _panels(ok)
+    replicated = ok.groupby(keys + ["stage"], dropna=False)["case_id"].nunique().max() > 1
     out = []
-
-    # stress versus step: a line per proppant (and other varying settings), a panel per diameter
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), sharey=True, squeeze=False)
-    for ax, pv_ in zip(axes[0], panels):
-        sel = cases if pv_ is None else cases[cases[panel] == pv_]
-        for _, r in sel.iterrows():
-            sub = t[t["case_id"] == r["case_id"]]
-            lab = _label(r, line_cols)
-            for wall, g in sub.groupby("wall", sort=False):
-                g = g[g["mean_normal_stress_pa"].notna()].sort_values("step")
-                is_servo = wall == servo_wall.get(r["case_id"])
-                ax.plot(g["step"], g["mean_normal_stress_pa"] / 1e6, color=colors[lab],
-                        ls="-" if is_servo else "--", lw=1.4 if is_servo else 1.0,
-                        label=f"{lab} ({wall})")
-            tgt = sub[sub["target_stress_pa"].notna()].sort_values("step")
-            if len(tgt):
-                ax.step(tgt["step"], tgt["target_stress_pa"] / 1e6, where="post", color="k", ls=":", lw=0.8)
-        ax.set_title(f"d = {pv_ * 1e3:.3g} mm" if pv_ is not None else "all cases")
-        ax.set_xlabel("step")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("wall normal stress (MPa)")
-    handles, labels = axes[0][-1].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, max(1, len(labels))), fontsize=7, frameon=False)
-    fig.suptitle("Wall normal stress (every-step average) versus step; dotted: servo target", fontsize=10)
-    fig.tight_layout(rect=(0, 0.08 + 0.03 * math.ceil(len(labels) / 4), 1, 1))
-    p = fig_dir / "stress_vs_step.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    out.append(("Wall normal stress versus step (a line per proppant, a panel per diameter; solid: "
-                "servo wall, dashed: the other walls)", p))
-
-    # final stress versus diameter (last stage of each case)
-    pl = summary.plateaus
-    if not pl.empty:
-        last = pl.groupby("case_id", sort=False)["stage"].transform("last")
-        fin = pl[pl["stage"] == last]
-        fig, ax = plt.subplots(figsize=(7.6, 4.0))
-        for lab in lines:
-            ids = [r["case_id"] for _, r in cases.iterrows() if _label(r, line_cols) == lab]
-            f = fin[fin["case_id"].isin(ids)]
-            for k, (wall, g) in enumerate(f.groupby("wall", sort=False)):
-                g = g.sort_values("diameter_m")
-                is_servo = any(servo_wall.get(c) == wall for c in g["case_id"])
-                ax.errorbar(g["diameter_m"] * 1e3, g["normal_stress_pa"] / 1e6,
-                            yerr=g["normal_stress_std_pa"].fillna(0) / 1e6, color=colors[lab],
-                            ls="-" if is_servo else "--", marker="o" if is_servo else "s", ms=4, capsize=2,
-                            label=f"{lab} ({wall})")
-        tg = fin["target_stress_pa"].dropna()
-        if len(tg):
-            ax.axhline(tg.iloc[0] / 1e6, color="k", ls=":", lw=0.8, label="target")
-        p = _finish_figure(fig, ax, fig_dir / "final_stress_vs_diameter.png", "grain diameter (mm)",
-                           "plateau normal stress (MPa)", "Final-stage plateau wall stress versus diameter")
-        out.append(("Final-stage plateau normal stress versus diameter (each wall; bars: std over the window)", p))
-
-    comp = _loading(summary.compaction)
-    if not comp.empty and comp["packing_fraction"].notna().any():
-        fig, ax = plt.subplots(figsize=(7.6, 4.0))
-        styles = ["-", "--", ":", "-."]
-        dias = sorted(comp["diameter_m"].unique())
-        for lab in lines:
-            ids = [r["case_id"] for _, r in cases.iterrows() if _label(r, line_cols) == lab]
-            c = comp[comp["case_id"].isin(ids)]
-            for dia, g in c.groupby("diameter_m", sort=True):
-                x = g["target_stress_pa"].where(g["target_stress_pa"].notna(), g["normal_stress_pa"])
-                ax.plot(x / 1e6, g["packing_fraction"], color=colors[lab], marker="o", ms=3, lw=1.0,
-                        ls=styles[dias.index(dia) % len(styles)], label=f"{lab}, d = {dia * 1e3:.3g} mm")
-        p = _finish_figure(fig, ax, fig_dir / "packing_fraction.png", "closure stress of the stage (MPa)",
-                           "packing fraction", "Packing fraction at each loading stage's plateau")
-        out.append(("Packing fraction versus closure stress (a line per proppant and diameter)", p))
+    for q, ylabel, log, title in RESPONSE_FIGURES:
+        fig, axes = plt.subplots(1, len(panels), figsize=(max(6.0, 4.4 * len(panels)), 3.9), sharey=True,
+                                 squeeze=False)
+        for ax, d in zip(axes[0], panels):
+            for key, g in _sel(ok, d).groupby(keys, sort=False, dropna=False):
+                lab = _line_label(dict(zip(keys, key if isinstance(key, tuple) else (key,))), line_cols)
+                by = g.groupby(g["closure_stress_psi"].map(_psi_key))[q]
+                m, s = by.mean(), by.std(ddof=1)
+                # lines side by side at each stress (a small dodge), so that their bars do not overlap
+                dodge = ((lines.index(lab) - (len(lines) - 1) / 2) * 0.012 * float(ok["closure_stress_psi"].max())
+                         if replicated else 0.0)
+                ax.errorbar(m.index.to_numpy(dtype=float) + dodge, m.to_numpy(), yerr=s.fillna(0).to_numpy() if replicated else None,
+                            color=colors[lab], marker="o", ms=4, lw=1.3, capsize=3, label=lab)
+            if log:
+                ax.set_yscale("log")
+            ticks = sorted({_psi_key(v) for v in ok["closure_stress_psi"]})
+            ax.set_xticks(ticks)
+            ax.set_xlim(0, 1.12 * max(ticks))
+            ax.set_title(_panel_title(d), fontsize=10)
+            ax.set_xlabel("closure stress (psi)")
+            ax.grid(alpha=0.3, which="both")
+            sec = ax.secondary_xaxis("top", functions=(_psi_to_mpa, _mpa_to_psi))
+            sec.set_xlabel("MPa", fontsize=8)
+            sec.tick_params(labelsize=8)
+        axes[0][0].set_ylabel(ylabel)
+        handles, labels = _unique_legend(axes[0])
+        fig.suptitle(title + ("; bars: ± 1 std over replicates" if replicated else ""), fontsize=10)
+        _legend_below(fig, handles, labels)
+        p = fig_dir / f"{q}_vs_stress.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append((title + ": a line per proppant, a panel per diameter"
+                    + ("; bars: standard deviation over replicates" if replicated else "") + "; unsettled "
+                    "stages left out", p))
     return out
 
 
-def _loading(df: pd.DataFrame) -> pd.DataFrame:
-    """The rows of loading stages (a servo target), or all rows when no stage has one."""
-    if df.empty or "target_stress_pa" not in df or df["target_stress_pa"].isna().all():
-        return df
-    stages = set(df.loc[df["target_stress_pa"].notna(), "stage"])
-    return df[df["stage"].isin(stages)]
+def _unique_legend(axes):
+    handles, labels, seen = [], [], set()
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in seen and not lab.startswith("_"):
+                seen.add(lab)
+                handles.append(h)
+                labels.append(lab)
+    return handles, labels
 
 
-# ---------------------------------------------------------------- tables as text
-def _fmt(v, digits: int = 4) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return ""
-    if isinstance(v, (bool, np.bool_)):
-        return str(bool(v))
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return f"{v:.{digits}g}"
-    return str(v)
+def _stress_time_figure(inp: Inputs, fig_dir: Path) -> tuple[str, Path] | None:
+    """The platens' every-step averaged normal stress versus time (psi; MPa on the right axis), a line
+    per proppant, a panel per diameter; solid: the servo platen, dashed: the other walls; dotted: the
+    target."""
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
 
-
-def _text_table(df: pd.DataFrame, cols: list[tuple[str, str, float]]) -> tuple[list[str], list[list[str]]]:
-    """(header, rows) of formatted cells: cols = (column, header, scale); numbers scaled then 4 digits."""
-    header = [h for _, h, _ in cols]
-    rows = []
-    for _, r in df.iterrows():
-        cells = []
-        for c, _, scale in cols:
-            v = r.get(c)
-            if scale != 1 and isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
-                v = float(v) * scale
-            cells.append(_fmt(v))
-        rows.append(cells)
-    return header, rows
-
-
-def _md(header, rows) -> str:
-    esc = lambda s: s.replace("|", "\\|")  # noqa: E731
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(esc(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def _html_table(header, rows) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "\n".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in rows)
-    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>\n"
+    plt = _plt()
+    t = inp.stress
+    if t.empty or "time_s" not in t or t["time_s"].isna().all():
+        return None
+    keys, shown = _display_columns(inp.response if len(inp.response) else inp.cases, inp.params)
+    keys = [k for k in keys if k in t]
+    line_cols = [k for k in shown if k != "diameter_m" and k in t]
+    panels = _panels(t)
+    labels = list(dict.fromkeys(_line_label({k: r[k] for k in line_cols}, line_cols) or "run"
+                                for _, r in t.drop_duplicates("case_id").iterrows()))
+    colors = {k: plt.cm.tab10(i % 10) for i, k in enumerate(labels)}
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(6.5, 4.6 * len(panels)), 3.9), sharey=True,
+                             squeeze=False)
+    for ax, d in zip(axes[0], panels):
+        for cid, sub in _sel(t, d).groupby("case_id", sort=False):
+            lab = _line_label({k: sub[k].iloc[0] for k in line_cols}, line_cols) or "run"
+            servo = sub.loc[sub["target_stress_pa"].notna(), "wall"]
+            servo = servo.iloc[0] if len(servo) else None
+            for wall, g in sub.groupby("wall", sort=False):
+                g = g[g["mean_normal_stress_pa"].notna()].sort_values("time_s")
+                main = wall == servo
+                ax.plot(g["time_s"] * 1e3, g["mean_normal_stress_pa"] / PSI_PA, color=colors[lab],
+                        ls="-" if main else "--", lw=1.2 if main else 0.8, alpha=0.85)
+            tgt = sub[sub["target_stress_pa"].notna()].sort_values("time_s")
+            if len(tgt):
+                ax.step(tgt["time_s"] * 1e3, tgt["target_stress_pa"] / PSI_PA, where="post", color="k",
+                        ls=":", lw=0.8)
+        ax.set_title(_panel_title(d), fontsize=10)
+        ax.set_xlabel("time (ms)")
+        ax.xaxis.set_major_locator(MaxNLocator(5))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("platen normal stress (psi)")
+    sec = axes[0][-1].secondary_yaxis("right", functions=(_psi_to_mpa, _mpa_to_psi))
+    sec.set_ylabel("MPa")
+    handles = [Line2D([], [], color=colors[k], lw=1.5) for k in labels]
+    handles += [Line2D([], [], color="0.3", ls="-"), Line2D([], [], color="0.3", ls="--"),
+                Line2D([], [], color="k", ls=":")]
+    names = labels + ["servo platen", "other walls", "servo target"]
+    fig.suptitle("Platen stress (every-step average over each output interval) versus time", fontsize=10)
+    _legend_below(fig, handles, names)
+    p = fig_dir / "stress_vs_time.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return ("Platen normal stress versus time: a line per case, colour per proppant, a panel per diameter; "
+            "solid: servo platen, dashed: the other walls, dotted: the servo target", p)
 
 
 # ---------------------------------------------------------------- the report
@@ -400,78 +631,142 @@ class Report:
         return len(self.pvd)
 
 
-def write_report(study_dir: str | Path, *, paraview: bool = True, fraction: float = 0.5) -> Report:
+def write_report(target: str | Path, *, paraview: bool = True, fraction: float = 0.5) -> Report:
+    """The report of a study directory (collected afresh first) or of one run directory, in
+    TARGET/report/ (module docstring)."""
     from demdeck.fsutil import atomic_write
+    from demdeck.run.status import is_run_dir
 
-    study_dir = Path(study_dir)
-    data = read_study_dir(study_dir)
-    collected = collect(study_dir)
-    summary = summarize(study_dir, collected, fraction)
-    rdir = study_dir / REPORT_DIR
+    target = Path(target)
+    if (target / STUDY_JSON).is_file():
+        inp = _study_inputs(target)
+    elif is_run_dir(target):
+        inp = _run_inputs(target)
+    else:
+        raise DemError(f"{target} is neither a study directory (no {STUDY_JSON}) nor a run directory "
+                       f"(no outputs.json and in.deck)")
+    rdir = inp.out_dir
     rdir.mkdir(exist_ok=True)
+    fig_dir = rdir / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    for old in fig_dir.glob("*.png"):   # figures of an older report layout must not linger
+        old.unlink()
+    resp, params = inp.response, inp.params
+    plat = plateau_rows(inp.stress, inp.lead, fraction)
+    cost = inp.cases.copy()
+    cost["particle_steps_per_core_s"] = [
+        float(r.particles) * float(r.steps) / (float(r.wall_s) * float(r.np))
+        if r.wall_s and r.steps and r.particles and r.np else math.nan for r in cost.itertuples(index=False)]
+    summary_cells, summary = summary_table(resp, params) if len(resp) else (None, pd.DataFrame())
     tables = {}
-    for name, df in (("plateaus", summary.plateaus), ("compaction", summary.compaction), ("cost", summary.cost)):
+    for name, df in (("summary", summary), ("plateaus", plat), ("cost", cost)):
         p = rdir / f"{name}.csv"
         atomic_write(p, lambda tmp, df=df: df.to_csv(tmp, index=False))
         tables[name] = p
-    figs = _figures(study_dir, collected, summary, rdir / "figures")
+    figs = (_response_figures(resp, params, fig_dir) if len(resp) else [])
+    st = _stress_time_figure(inp, fig_dir)
+    if st:
+        figs.append(st)
     pvds: list[Path] = []
     if paraview:
-        for cid in collected.cases.loc[collected.cases["state"] == "done", "case_id"]:
-            pvds += write_pvd(study_dir / CASES_DIR / cid)
+        for d in inp.case_dirs.values():
+            pvds += write_pvd(d)
 
-    params = collected.param_columns
-    pcols = [(k, k, 1) for k in params]
-    cases = collected.cases
-    counts = cases["state"].value_counts().to_dict()
-    sections: list[tuple[str, str, object]] = []  # (kind, title/text, payload)
-    intro = (f"Study **{data.get('name')}**" + (f": {data.get('description')}" if data.get("description") else "")
-             + f". {len(cases)} cases: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in
-                                                       ("done", "failed", "running", "pending")) + ".")
-    axes = data.get("axes") or {}
-    if axes:
-        intro += " Axes: " + "; ".join(f"`{k}` = {json.dumps(v)}" for k, v in axes.items()) + "."
-    sections.append(("p", intro, None))
-    sections.append(("p", f"Plateaus: the last {fraction:g} of each stage's rows, from the step the servo "
-                          f"settled within tolerance of its target (tables.plateaus). Normal stress: the "
-                          f"every-step averaged wall force over the wall area; shear: the mean of the VTK "
-                          f"shear stress over the dumps in the window. Stresses in MPa; the CSV files next to "
-                          f"this report hold the same numbers in Pa.", None))
-
+    _, shown = _display_columns(resp if len(resp) else inp.cases, params)
+    scols = [(k, "diameter mm" if k == "diameter_m" else k, 1e3 if k == "diameter_m" else 1) for k in shown]
+    pcols = scols + [(k, k, 1) for k in params if k not in ("material.proppant", "particles.diameters_m")
+                     and k not in shown and not (k == "insertion.seed" and "replicate" in params)]
+    sections: list[tuple[str, str, object]] = [("p", p, None) for p in inp.intro]
+    if summary_cells is not None:
+        replicated = len(summary) and summary["n"].max() > 1
+        sections.append(("h2", "The answer: porosity and conductivity at each closure stress", summary_cells))
+        sections.append(("p", "Porosity in the core box (two grain diameters from every wall and platen) at "
+                              "the end of each loading stage; conductivity = Kozeny–Carman permeability "
+                              "(Sauter mean diameter, core porosity) × pack width at 2 lb/ft² of proppant, in "
+                              "md·ft (formulas and sources: the README). "
+                         + ("Cells: mean ± sample standard deviation over the n replicates whose stage "
+                            "settled. " if replicated else "")
+                         + (f"{UNDEFINED}: not defined for this pack (NaN in response.csv), e.g. no core "
+                            "box where the cell is no wider than 4 largest grain diameters (2 from each wall). "
+                            if (summary_cells[1] and any(UNDEFINED in c for r in summary_cells[1] for c in r))
+                            else "")
+                         + "The last column checks the servo: the held plateau stress over its target, for "
+                           "the stage furthest from 1 (a check, not a result). Every case's numbers: "
+                           "the response table below and `response.csv`.", None))
+        missing = inp.cases[~inp.cases["state"].isin(ANSWERED)]
+        if len(missing):
+            sections.append(("p", f"Not in this table: {len(missing)} case(s) without an answer ("
+                             + "; ".join(f"{r.proppant}, {_fmt(r.diameter_m * 1e3)} mm: {r.state}"
+                                         for r in missing.itertuples(index=False))
+                             + "; the failed ones, with the reason, under Failed cases below).", None))
+    elif inp.stress is not None:
+        sections.append(("p", "No response table: the runs dumped no loading stage (a deck of an older "
+                              "demdeck, or a scene without a closure stress).", None))
+    if len(resp):
+        bad = resp[~resp["settled"].astype(bool)]
+        if len(bad):
+            sections.append(("h2", "Unsettled loading stages (not an answer)", _text_table(bad, [
+                ("case_id", "case", 1)] + pcols + [
+                ("stage", "stage", 1), ("closure_stress_psi", "target psi", 1),
+                ("closure_stress_pa", "target MPa", 1e-6),
+                ("held_stress_pa", "held psi", 1 / PSI_PA), ("held_stress_pa", "held MPa", 1e-6)])))
+            sections.append(("p", "The servo had not brought the platen stress within tolerance of its target "
+                                  "when these stages ended: they are in no figure and no summary cell "
+                                  "(lengthen the stage).", None))
+    for title, p in figs:
+        sections.append(("fig", title, p))
+    if len(resp):
+        spread = spread_table(inp.stats, resp, params) if len(inp.stats) else None
+        if spread is not None:
+            sections.append(("h2", "Spread over replicates", spread))
+            sections.append(("p", "Over the settled replicates of each group and stage: sample standard "
+                                  "deviation s (ddof 1) and the range. Replicates for ±1 %: "
+                                  "n = (2 s / (0.01 mean))², the count whose 95 % confidence half-width "
+                                  "(≈ 2 s / √n) is 1 % of the mean. Every quantity: `response_stats.csv`.",
+                             None))
+        cols = [("case_id", "case", 1)] + pcols + [
+            ("stage", "stage", 1), ("closure_stress_psi", "closure psi", 1),
+            ("closure_stress_pa", "closure MPa", 1e-6), ("porosity_core", "porosity (core)", 1, 3),
+            ("porosity", "porosity (cell)", 1, 3), ("strain", "strain", 1, 3),
+            ("coordination_number", "coordination", 1, 3), ("rattler_fraction", "rattlers", 1, 2),
+            ("permeability_darcy", "k darcy", 1), ("pack_width_m", "width mm", 1e3),
+            ("conductivity_md_ft", "conductivity md·ft", 1), ("max_contact_force_n", "max contact N", 1, 3),
+            ("settled", "settled", 1)]
+        settled = resp[resp["settled"].astype(bool)]
+        if len(settled):
+            sections.append(("h2", "Response per case and loading stage", _text_table(settled, cols)))
+            sections.append(("p", "Settled stages only" + (" (the unsettled ones are in their own table above)"
+                                                           if len(settled) < len(resp) else "")
+                             + "; every column of every row: `response.csv`.", None))
     cost_cols = [("case_id", "case", 1)] + pcols + [
         ("engine", "engine", 1), ("state", "state", 1), ("wall_s", "wall s", 1), ("steps", "steps", 1),
         ("particles", "particles", 1), ("np", "ranks", 1),
         ("particle_steps_per_core_s", "particle-steps/core-s", 1), ("predicted_wall_s", "predicted s", 1)]
-    sections.append(("h2", "Cases and cost", _text_table(summary.cost, cost_cols)))
-    if not summary.plateaus.empty:
-        pl_cols = [("case_id", "case", 1)] + pcols + [
-            ("stage", "stage", 1), ("wall", "wall", 1), ("normal_stress_pa", "normal MPa", 1e-6),
-            ("normal_stress_std_pa", "± std MPa", 1e-6), ("shear_stress_pa", "shear MPa", 1e-6),
-            ("vtk_normal_stress_pa", "normal (VTK) MPa", 1e-6), ("target_stress_pa", "target MPa", 1e-6),
-            ("relative_error", "error", 1), ("first_step", "from step", 1), ("last_step", "to step", 1)]
-        sections.append(("h2", "Plateau wall stresses per case, loading stage and wall",
-                         _text_table(_loading(summary.plateaus), pl_cols)))
-    if not summary.compaction.empty:
-        cp_cols = [("case_id", "case", 1)] + pcols + [
-            ("stage", "stage", 1), ("target_stress_pa", "target MPa", 1e-6),
-            ("normal_stress_pa", "servo wall MPa", 1e-6), ("wall_gap_m", "wall gap mm", 1e3),
-            ("wall_strain", "wall strain", 1), ("packing_fraction", "packing fraction", 1),
-            ("particle_volume_source", "particle volume from", 1)]
-        sections.append(("h2", "Wall gap, wall strain and packing fraction per case and loading stage",
-                         _text_table(_loading(summary.compaction), cp_cols)))
-    failed = cases[cases["state"] == "failed"]
+    sections.append(("h2", "Cases and cost", _text_table(cost, cost_cols)))
+    failed = inp.cases[inp.cases["state"] == "failed"]
     if len(failed):
         sections.append(("h2", "Failed cases", _text_table(failed, [("case_id", "case", 1)] + pcols
                                                             + [("reason", "reason", 1)])))
-    for title, p in figs:
-        sections.append(("fig", title, p.relative_to(rdir)))
     if pvds:
         rel = [os.path.relpath(p, rdir) for p in pvds]
         sections.append(("h2", "ParaView", None))
         sections.append(("p", "Time series with physical time (step x dt), one collection per dump series "
                               "of each case: " + ", ".join(f"`{r}`" for r in rel), None))
+    if not plat.empty:
+        pl_cols = [("case_id", "case", 1)] + pcols + [
+            ("stage", "stage", 1), ("wall", "wall", 1), ("normal_stress_psi", "normal psi", 1),
+            ("normal_stress_pa", "normal MPa", 1e-6), ("normal_stress_std_pa", "± std MPa", 1e-6),
+            ("shear_stress_pa", "shear MPa", 1e-6), ("vtk_normal_stress_pa", "normal (VTK) MPa", 1e-6),
+            ("target_stress_psi", "target psi", 1), ("held_over_target", "held/target", 1),
+            ("first_step", "from step", 1), ("last_step", "to step", 1)]
+        sections.append(("h2", "Plateau wall stresses per case, loading stage and wall", _text_table(
+            _loading(plat), pl_cols)))
+        sections.append(("p", f"The servo check in full: the last {fraction:g} of each stage's rows from the "
+                              f"step the servo settled (tables.plateaus); normal = the every-step averaged wall "
+                              f"force over the wall area; shear = the mean VTK shear stress over the window. "
+                              f"`plateaus.csv` holds every stage in Pa.", None))
 
-    md = [f"# {data.get('name')} report\n"]
+    md = [f"# {inp.title}\n"]
     body = []
     for kind, text, payload in sections:
         if kind == "p":
@@ -484,41 +779,29 @@ def write_report(study_dir: str | Path, *, paraview: bool = True, fraction: floa
                 md.append(_md(*payload))
                 body.append(_html_table(*payload))
         elif kind == "fig":
-            md.append(f"![{text}]({payload.as_posix()})\n\n*{text}*\n")
-            body.append(f'<figure><img src="{html.escape(payload.as_posix())}" alt="{html.escape(text)}">'
+            rel = payload.relative_to(rdir).as_posix()
+            md.append(f"![{text}]({rel})\n\n*{text}*\n")
+            data = base64.b64encode(payload.read_bytes()).decode("ascii")
+            body.append(f'<figure><img src="data:image/png;base64,{data}" alt="{html.escape(text)}">'
                         f"<figcaption>{html.escape(text)}</figcaption></figure>")
     md_path, html_path = rdir / "report.md", rdir / "report.html"
     atomic_write(md_path, lambda tmp: Path(tmp).write_text("\n".join(md)))
     page = ("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\">"
-            f"<title>{html.escape(str(data.get('name')))} report</title><style>"
-            "body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}"
+            f"<title>{html.escape(inp.title)}</title><style>"
+            "body{font-family:sans-serif;max-width:1250px;margin:2em auto;padding:0 1em;color:#222}"
             "table{border-collapse:collapse;font-size:13px;margin:1em 0}"
             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}th{background:#eee}"
+            "table{display:block;overflow-x:auto;max-width:100%}td:first-child{text-align:left;white-space:nowrap}"
+            "figure{margin:1.5em 0}figcaption{font-size:13px;color:#555}"
             "img{max-width:100%}code{background:#f4f4f4}</style></head><body>\n"
-            f"<h1>{html.escape(str(data.get('name')))} report</h1>\n" + "\n".join(body) + "\n</body></html>\n")
-    atomic_write(html_path, lambda tmp: Path(tmp).write_text(page))
-    return Report(md_path, html_path, [p for _, p in figs], tables, pvds, collected.n_done)
+            f"<h1>{html.escape(inp.title)}</h1>\n" + "\n".join(body) + "\n</body></html>\n")
+    atomic_write(html_path, lambda tmp: Path(tmp).write_text(page, encoding="utf-8"))
+    n_done = int(inp.cases["state"].isin(ANSWERED).sum())
+    return Report(md_path, html_path, [p for _, p in figs], tables, pvds, n_done)
 
 
 def _inline_html(text: str) -> str:
     """Markdown's **bold** and `code` in a paragraph, as HTML."""
-    import re
-
     s = html.escape(text)
     s = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", s)
     return re.sub(r"`(.+?)`", r"<code>\1</code>", s)
-
-
-def _finish_figure(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> Path:
-    """Labels, grid and an outside legend on a one-panel figure, saved as PNG and closed."""
-    import matplotlib.pyplot as plt
-
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

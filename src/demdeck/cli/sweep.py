@@ -118,7 +118,10 @@ def cmd_collect(args) -> int:
     from demdeck.sweep.collect import collect
 
     res = collect(args.dir)
-    print(f"collected {res.n_done} answered case(s), {len(res.table)} stress rows: {res.parquet} and {res.csv}; "
+    done = int((res.cases["state"] == "done").sum()) if len(res.cases) else 0
+    unsettled = res.n_done - done
+    print(f"collected {done} done case(s)" + (f" and {unsettled} unsettled" if unsettled else "")
+          + f", {len(res.table)} stress rows: {res.parquet} and {res.csv}; "
           f"{len(res.response)} response rows (case x stage): {res.response_parquet} and {res.response_csv}; "
           f"mean and spread over replicates: {res.stats_csv}; one row per case in {res.cases_csv}")
     if res.n_missing:

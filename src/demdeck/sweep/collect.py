@@ -1,9 +1,17 @@
-"""Collect a study directory into one table, and report it: Markdown, HTML, figures, ParaView files.
+"""Collect a study directory into tables: one of stress rows, one of response rows, and the spread.
 
-``collect(DIR)`` -> ``DIR/collected.parquet`` and ``.csv``: the stress tables of every done case
-(columns of :data:`demdeck.tables.SCHEMA`), each row led by the case's columns (:data:`CASE_COLUMNS`,
-then one column per swept parameter, named by its dotted path); and ``DIR/cases.csv``, one row per
-case of the study whatever its state, with its cost.
+``collect(DIR)`` writes, atomically:
+
+- ``DIR/collected.parquet`` and ``.csv``: the stress tables of every answered case (state done or
+  unsettled; columns of :data:`demdeck.tables.SCHEMA`), each row led by the case's columns
+  (:data:`CASE_COLUMNS`, then one column per swept parameter, named by its dotted path);
+- ``DIR/response.parquet`` and ``.csv``: every answered case's response table
+  (:data:`demdeck.analysis.response.RESPONSE_SCHEMA`), one row per case x loading stage, led the same way;
+- ``DIR/response_stats.parquet`` and ``.csv``: per group (the case columns and parameters except the
+  replicate and the insertion seed: proppant x diameter x ... ) x stage x response quantity, over the
+  group's replicates whose stage settled: ``n``, ``mean``, ``std`` (sample, ddof 1; NaN for one),
+  ``min``, ``max``, and ``n_unsettled`` (replicates left out because the stage did not settle);
+- ``DIR/cases.csv``: one row per case of the study whatever its state, with its cost.
 """
 
 from __future__ import annotations
@@ -19,7 +27,15 @@ from demdeck.errors import DemError, StudyError
 from demdeck.sweep.state import CASES_DIR, SPECS_DIR, case_states, read_json, read_study_dir
 
 COLLECTED = "collected"
+RESPONSE = "response"
+RESPONSE_STATS = "response_stats"
 CASES_CSV = "cases.csv"
+#: case states whose tables are collected (an unsettled case ran to its end; its rows say which stage)
+ANSWERED = ("done", "unsettled")
+#: parameters that tell replicates of one case apart: left out of the groups of response_stats
+REPLICATE_PARAMS = ("replicate", "insertion.seed")
+#: response columns that are not quantities to average (the group keys and the row's identity)
+_NOT_QUANTITIES = ("stage", "step", "settled", "closure_stress_pa", "closure_stress_psi")
 #: leading columns of every collected row
 CASE_COLUMNS = {
     "case_id": "`<scene id>-<engine>`: the case's directory under DIR/cases.",
@@ -41,6 +57,17 @@ class Collected:
     param_columns: list[str]
     n_done: int
     n_missing: int
+    response: pd.DataFrame = None          # every answered case x loading stage
+    response_stats: pd.DataFrame = None    # group x stage x quantity: n, mean, std, min, max
+    response_parquet: Path | None = None
+    response_csv: Path | None = None
+    stats_csv: Path | None = None
+
+    @property
+    def group_columns(self) -> list[str]:
+        """The columns a replicate group shares: the case columns but the ids, and every parameter but
+        the replicate and the seed."""
+        return group_columns(self.param_columns)
 
 
 def _scalar(v):
@@ -53,14 +80,15 @@ def _scalar(v):
 
 def _column_values(values: list) -> list:
     """One type per column: numbers stay numbers, anything mixed becomes text (Parquet needs one type)."""
-    vals = [_scalar(v) for v in values]
+    vals = [None if isinstance(v, float) and math.isnan(v) else _scalar(v) for v in values]  # NaN: unset
     kinds = {type(v) for v in vals if v is not None}
     if kinds <= {int, float} or kinds <= {str} or kinds <= {bool}:
         return vals
     return [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in vals]
 
 
-def _mean_diameter(scene: dict) -> float:
+def mean_diameter(scene: dict) -> float:
+    """Mass-fraction-weighted mean grain diameter of a scene (JSON form), m."""
     p = scene["particles"]
     d = p["diameters_m"]
     f = p.get("fractions") or [1.0 / len(d)] * len(d)
@@ -85,7 +113,7 @@ def _case_rows(study_dir: Path) -> tuple[list[dict], list[str], dict]:
         out = st.outcome or {}
         row = {"case_id": cid, "scene_id": c["scene_id"], "engine": c["engine"],
                "proppant": (scene.get("material") or {}).get("proppant"),
-               "diameter_m": _mean_diameter(scene) if scene else math.nan}
+               "diameter_m": mean_diameter(scene) if scene else math.nan}
         for k in params:
             row[k] = c["params"].get(k)
         row.update(state=st.state, reason=st.detail if st.state == "failed" else "",
@@ -109,7 +137,7 @@ def collect(study_dir: str | Path) -> Collected:
     lead = list(CASE_COLUMNS) + params
     frames = []
     for r in cases.itertuples(index=False):
-        if r.state != "done":
+        if r.state not in ANSWERED:
             continue
         path = study_dir / CASES_DIR / r.case_id / "stress.parquet"
         try:
@@ -126,10 +154,80 @@ def collect(study_dir: str | Path) -> Collected:
         table = pd.DataFrame({c: pd.Series(dtype=object) for c in lead + COLUMNS})
     for k in params:  # one type per column across cases
         table[k] = _column_values(list(table[k])) if len(table) else table[k]
+    response = _responses(study_dir, cases, lead)
+    stats = response_stats(response, params)
     parquet, csv, cases_csv = (study_dir / f"{COLLECTED}.parquet", study_dir / f"{COLLECTED}.csv",
                                study_dir / CASES_CSV)
     atomic_write(parquet, lambda p: table.to_parquet(p, index=False))
     atomic_write(csv, lambda p: table.to_csv(p, index=False))
     atomic_write(cases_csv, lambda p: cases.to_csv(p, index=False))
-    n_done = int((cases["state"] == "done").sum()) if len(cases) else 0
-    return Collected(table, cases, parquet, csv, cases_csv, params, n_done, len(cases) - n_done)
+    rparquet, rcsv = study_dir / f"{RESPONSE}.parquet", study_dir / f"{RESPONSE}.csv"
+    sparquet, scsv = study_dir / f"{RESPONSE_STATS}.parquet", study_dir / f"{RESPONSE_STATS}.csv"
+    atomic_write(rparquet, lambda p: response.to_parquet(p, index=False))
+    atomic_write(rcsv, lambda p: response.to_csv(p, index=False))
+    atomic_write(sparquet, lambda p: stats.to_parquet(p, index=False))
+    atomic_write(scsv, lambda p: stats.to_csv(p, index=False))
+    n_done = int(cases["state"].isin(ANSWERED).sum()) if len(cases) else 0
+    return Collected(table, cases, parquet, csv, cases_csv, params, n_done, len(cases) - n_done,
+                     response, stats, rparquet, rcsv, scsv)
+
+
+def _responses(study_dir: Path, cases: pd.DataFrame, lead: list[str]) -> pd.DataFrame:
+    """Every answered case's response.parquet (a case without one, e.g. from an older demdeck or a deck
+    that dumps no stage, contributes no rows), led by the case columns."""
+    from demdeck.analysis.response import COLUMNS as RESPONSE_COLUMNS
+
+    frames = []
+    for r in cases.itertuples(index=False):
+        if r.state not in ANSWERED:
+            continue
+        path = study_dir / CASES_DIR / r.case_id / f"{RESPONSE}.parquet"
+        if not path.is_file():
+            continue
+        try:
+            t = pd.read_parquet(path)
+        except Exception as exc:  # pyarrow raises its own errors on a damaged file
+            raise StudyError(f"case {r.case_id} is done but its response table cannot be read: {exc}") from None
+        if t.empty:
+            continue
+        row = cases[cases["case_id"] == r.case_id].iloc[0]
+        for k in reversed(lead):
+            t.insert(0, k, row[k])
+        frames.append(t)
+    if not frames:
+        return pd.DataFrame({c: pd.Series(dtype=object) for c in lead + RESPONSE_COLUMNS})
+    out = pd.concat(frames, ignore_index=True)
+    out["settled"] = out["settled"].astype(bool)
+    return out
+
+
+def group_columns(params: list[str]) -> list[str]:
+    """Columns that define a replicate group (see Collected.group_columns)."""
+    return ["engine", "proppant", "diameter_m"] + [k for k in params if k not in REPLICATE_PARAMS]
+
+
+def response_stats(response: pd.DataFrame, params: list[str]) -> pd.DataFrame:
+    """Mean and spread of every response quantity across replicates: one row per group x stage x
+    quantity (module docstring), over the settled rows; groups and stages in the order they first appear."""
+    keys = group_columns(params)
+    cols = keys + ["stage", "closure_stress_pa", "closure_stress_psi", "quantity", "n", "n_unsettled",
+                   "mean", "std", "min", "max"]
+    if response.empty:
+        return pd.DataFrame({c: pd.Series(dtype=object) for c in cols})
+    quantities = [c for c in response.columns
+                  if c not in _NOT_QUANTITIES and c not in keys and c not in CASE_COLUMNS and c not in params
+                  and pd.api.types.is_numeric_dtype(response[c])]
+    rows = []
+    for key, g in response.groupby(keys + ["stage"], sort=False, dropna=False):
+        ok = g[g["settled"]]
+        meta = dict(zip(keys + ["stage"], key))
+        meta |= {"closure_stress_pa": g["closure_stress_pa"].iloc[0],
+                 "closure_stress_psi": g["closure_stress_psi"].iloc[0]}
+        for q in quantities:
+            v = ok[q].astype(float).dropna()
+            rows.append(meta | {"quantity": q, "n": int(len(v)), "n_unsettled": int((~g["settled"]).sum()),
+                                "mean": float(v.mean()) if len(v) else math.nan,
+                                "std": float(v.std(ddof=1)) if len(v) > 1 else math.nan,
+                                "min": float(v.min()) if len(v) else math.nan,
+                                "max": float(v.max()) if len(v) else math.nan})
+    return pd.DataFrame(rows, columns=cols)
