@@ -316,9 +316,9 @@ def _copy_run(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("how", ["deleted", "truncated", "replaced"])
 def test_vtk_dump_changes_while_it_is_parsed(tmp_path, monkeypatch, how):
-    """Between the structural check and VTK's read of a binary dump (the window a sweep writing into the
-    same folder opens), a dump disappears, is cut, or is replaced by another step's dump: ParseError
-    naming it. (ASCII dumps are read once, by the check itself: no window.)"""
+    """A sweep writing into the same folder changes a binary dump while the series is read: deleted or cut
+    just before its one read -> ParseError naming it; replaced just after its read -> the table holds what
+    was read (each dump is read once, into memory: there is no window between a check and a second read)."""
     from demdeck.parsers import series
     from demdeck.parsers import vtk as vtk_mod
 
@@ -326,19 +326,24 @@ def test_vtk_dump_changes_while_it_is_parsed(tmp_path, monkeypatch, how):
     shutil.copytree(DATA / "vtk_binary", run)
     victim = run / "mesh_upper_bin_40000.vtk"
     other = (run / "mesh_upper_bin_80000.vtk").read_bytes()
-    real = vtk_mod._vtk_read
+    expected = vtk_mod.mesh_stress_series(series("mesh_upper_bin_*.vtk", run), workers=1)
+    real = Path.read_bytes
 
-    def racing(path):
-        if Path(path) == victim:
-            if how == "deleted":
-                victim.unlink()
-            elif how == "truncated":
-                victim.write_bytes(victim.read_bytes()[:400])
-            else:
-                victim.write_bytes(other)
-        return real(path)
+    def racing(self):
+        if self == victim and how == "deleted":
+            victim.unlink()
+        elif self == victim and how == "truncated":
+            victim.write_bytes(real(victim)[:400])
+        data = real(self)
+        if self == victim and how == "replaced":
+            victim.write_bytes(other)
+        return data
 
-    monkeypatch.setattr(vtk_mod, "_vtk_read", racing)
+    monkeypatch.setattr(Path, "read_bytes", racing)
+    if how == "replaced":
+        got = vtk_mod.mesh_stress_series(series("mesh_upper_bin_*.vtk", run), workers=1)
+        pd.testing.assert_frame_equal(got, expected)
+        return
     with pytest.raises(ParseError) as e:
         vtk_mod.mesh_stress_series(series("mesh_upper_bin_*.vtk", run), workers=1)
     assert e.value.path == str(victim)
