@@ -10,6 +10,7 @@ setup:
 	@bash scripts/setup.sh
 
 demo: setup
+	@$(VENV)/bin/python scripts/demo_prediction.py
 	$(DEMDECK) doctor
 	$(DEMDECK) estimate studies/proppant_compression.toml
 	$(DEMDECK) run studies/proppant_compression.toml --engine liggghts --out runs/proppant_compression --overwrite

@@ -14,6 +14,7 @@ BENCHES = {
     "sweep": "bench.bench_sweep",
     "reliability": "bench.reliability",
     "scale": "bench.bench_scale",
+    "time_to_answer": "bench.bench_time_to_answer",
 }
 
 

@@ -33,7 +33,7 @@ import pandas as pd  # noqa: E402
 from bench.common import machine  # noqa: E402
 from demdeck import physics
 from demdeck.analysis import tradeoff  # noqa: E402
-from demdeck.cost import _size as size_text  # noqa: E402
+from demdeck.fsutil import human_bytes as size_text  # noqa: E402
 from demdeck.engines.liggghts.runner import liggghts_version  # noqa: E402
 from demdeck.scene.load import load_scene  # noqa: E402
 

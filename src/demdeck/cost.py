@@ -43,7 +43,7 @@ studies/smoke.toml; tests/test_faults.py re-checks them against the real files),
 | particle VTK, binary, 15 fields, + bounding box| 301 + 116 per particle, + 218                   |
 | wall STL, ASCII (`%g` coordinates)             | 47 + 170 per triangle                           |
 | averages file (`fix ave/time`), per row        | 8 + 7 per value (header 60 + 17 per value)      |
-| log + screen, per thermo row                   | 2 x 55 (fixed 9 KB)                             |
+| log + screen, per thermo row and per `run`      | 2 x 55 (fixed 9 KB); 2.1 kB per `run` (a settling stage runs one per output interval) |
 
 LAMMPS backend: no VTK or STL dump (not written); particles as text (`dump custom`, `%.15g`): 200 +
 290 per particle, every number at full length: an upper bound (the smoke run writes 0.55-0.65 of it,
@@ -62,8 +62,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from demdeck.errors import SceneError
-from demdeck.fsutil import write_json_atomic
-from demdeck.physics import hertz_time, particle_count, particle_material, phase_steps, stage_steps, timestep
+from demdeck.fsutil import human_bytes, write_json_atomic
+from demdeck.physics import (hertz_time, particle_count, particle_material, phase_steps, predicted_stage_steps,
+                             stage_steps, start_steps, timestep)
 from demdeck.scene.model import Scene
 
 #: calibrated bytes of the output budget (see the module docstring)
@@ -71,7 +72,7 @@ MESH_VTK_HEADER, MESH_VTK_PER_TRIANGLE = 280, 92
 PARTICLE_VTK_HEADER, PARTICLE_VTK_PER_PARTICLE, BOUNDING_BOX_VTK = 301, 116, 218
 STL_HEADER, STL_PER_TRIANGLE = 47, 170
 AVERAGES_HEADER, AVERAGES_HEADER_PER_VALUE, AVERAGES_ROW, AVERAGES_PER_VALUE = 60, 17, 8, 7
-LOG_FIXED, LOG_PER_ROW = 9000, 110
+LOG_FIXED, LOG_PER_ROW, LOG_PER_RUN = 9000, 110, 2100
 LAMMPS_DUMP_HEADER, LAMMPS_DUMP_PER_PARTICLE = 200, 290
 
 #: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
@@ -249,7 +250,9 @@ class Estimate:
     startup_s: float
     predicted_wall_s: float
     youngs_modulus_pa: float
-    stage_steps: tuple[tuple[str, int], ...]
+    stage_steps: tuple[tuple[str, int], ...]   # predicted (a settling stage ends before its cap)
+    cap_steps: int = 0                          # the steps if every stage ran to its cap (outputs.json total)
+    start_steps: int = 0                        # insertion method "grow": growth and relaxation
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -264,9 +267,10 @@ def estimate(scene: Scene, model=None) -> Estimate:
         model = DEFAULT
     dt, tr = timestep(scene)
     th, v = hertz_time(scene)
-    st = stage_steps(scene, dt)
+    st = predicted_stage_steps(scene, dt)
     n = particle_count(scene)
-    steps = sum(s for _, s in st)
+    start = start_steps(scene, dt)
+    steps = start + sum(s for _, s in st)
     loose, loaded = phase_steps(scene, dt)
     return Estimate(
         rayleigh_time_s=tr, hertz_time_s=th, hertz_speed_m_s=v, dt_s=dt, dt_over_rayleigh=dt / tr,
@@ -276,6 +280,7 @@ def estimate(scene: Scene, model=None) -> Estimate:
         cost_per_particle_step_loaded_s=model.per_particle_step_loaded_s,
         startup_s=model.startup(n), predicted_wall_s=model.predict(n, loose, loaded),
         youngs_modulus_pa=particle_material(scene).youngs_modulus_pa, stage_steps=tuple(st),
+        cap_steps=start + sum(s for _, s in stage_steps(scene, dt)), start_steps=start,
     )
 
 
@@ -291,15 +296,8 @@ class OutputBudget:
                 "items": [{"output": w, "files": f, "bytes": b} for w, f, b in self.items]}
 
     def describe(self) -> str:
-        parts = ", ".join(f"{w} {_size(b)} ({f} file{'s' if f != 1 else ''})" for w, f, b in self.items if b)
-        return f"{_size(self.total_bytes)}: {parts}"
-
-
-def _size(n: float) -> str:
-    for unit, k in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= k:
-            return f"{n / k:.3g} {unit}"
-    return f"{int(n)} B"
+        parts = ", ".join(f"{w} {human_bytes(b)} ({f} file{'s' if f != 1 else ''})" for w, f, b in self.items if b)
+        return f"{human_bytes(self.total_bytes)}: {parts}"
 
 
 def _dumps(total_steps: int, every: int) -> int:
@@ -325,8 +323,13 @@ def output_bytes(scene, meshes=None, engine: str = "liggghts") -> OutputBudget:
     from demdeck import physics
 
     dt, _ = physics.timestep(scene)
-    total = sum(n for _, n in physics.stage_steps(scene, dt))
     out = scene.outputs
+    # steps as predicted (a settling stage ends before its cap), and the deck's `run` commands: one per
+    # fixed stage, one per output interval of a settling stage's loop (each prints a run header and summary)
+    predicted = physics.predicted_stage_steps(scene, dt)
+    total = physics.start_steps(scene, dt) + sum(n for _, n in predicted)
+    settles = {st.name: st.settles for st in scene.stages}
+    runs = sum(max(1, -(-n // out.every_steps)) if settles[name] else 1 for name, n in predicted)
     n_particles = physics.particle_count(scene)
     tris = _triangles(scene, meshes)
     servo = scene.walls.servo.mesh if scene.walls.servo is not None else None
@@ -355,7 +358,7 @@ def output_bytes(scene, meshes=None, engine: str = "liggghts") -> OutputBudget:
     if values:
         items.append(("averages", 1, AVERAGES_HEADER + AVERAGES_HEADER_PER_VALUE * values
                       + rows * (AVERAGES_ROW + AVERAGES_PER_VALUE * values)))
-    items.append(("log and screen", 2, LOG_FIXED + LOG_PER_ROW * (rows + 2 * len(scene.stages))))
+    items.append(("log and screen", 2, LOG_FIXED + LOG_PER_ROW * (rows + 2 * len(scene.stages)) + LOG_PER_RUN * runs))
     return OutputBudget(tuple(items), int(sum(b for _, _, b in items)))
 
 
@@ -365,7 +368,7 @@ def check_output_budget(scene, meshes=None, engine: str = "liggghts") -> OutputB
     limit = scene.outputs.max_output_bytes
     if limit and budget.total_bytes > limit:
         raise SceneError(f"the run would write about {budget.describe()}, above outputs.max_output_bytes = "
-                         f"{_size(limit)}: dump less often (outputs.*_every_steps), or raise the budget "
+                         f"{human_bytes(limit)}: dump less often (outputs.*_every_steps), or raise the budget "
                          f"(--max-output, or outputs.max_output_bytes)")
     return budget
 

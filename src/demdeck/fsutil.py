@@ -64,3 +64,11 @@ def data_dir(name: str) -> Path:
     if here.is_dir():
         return here
     raise FileNotFoundError(f"demdeck's {name}/ folder is not installed with the package: reinstall demdeck")
+
+
+def human_bytes(n: float) -> str:
+    """A byte count as people read it: 1.2 GB, 340 kB, 12 B."""
+    for unit, k in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= k:
+            return f"{n / k:.3g} {unit}"
+    return f"{int(n)} B"

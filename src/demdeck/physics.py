@@ -61,7 +61,7 @@ def particle_material(scene: Scene) -> Material:
     return Material(
         base.name, (m.youngs_modulus_pa or base.youngs_modulus_pa) / m.softening,
         base.poissons_ratio if m.poissons_ratio is None else m.poissons_ratio,
-        m.density_kg_m3 or base.density_kg_m3,
+        (m.density_kg_m3 or base.density_kg_m3) * m.density_scaling,
         m.restitution if m.restitution is not None else base.restitution,
         m.friction if m.friction is not None else base.friction, base.source,
     )
@@ -108,6 +108,12 @@ def smallest_diameter(scene: Scene) -> float:
     return min([*scene.particles.diameters_m, *(p.diameter_m for p in placed)])
 
 
+def true_density(scene: Scene) -> float:
+    """The grains' real density, kg/m^3 (particle_material's is scaled by material.density_scaling)."""
+    m = scene.material
+    return m.density_kg_m3 or proppant(m.proppant).density_kg_m3
+
+
 def particle_count(scene: Scene) -> int:
     ins = scene.insertion
     if ins.particles is not None:
@@ -116,7 +122,107 @@ def particle_count(scene: Scene) -> int:
         return ins.count
     lo, hi = insertion_box(scene)
     vol = math.prod(h - l for l, h in zip(lo, hi))
-    return int(ins.volume_fraction * vol / mean_particle_volume(scene))
+    fraction = ins.grow_to_fraction if ins.method == "grow" else ins.volume_fraction
+    return int(fraction * vol / mean_particle_volume(scene))
+
+
+# ---------------------------------------------------------------- dense starts: radius growth
+#: Growth must stop below the fraction at which the servo's pack jams (JAMMING_FRACTION, measured on the
+#: proppant scene), or it pre-stresses the pack (docs/engines.md section 7: the tutorial's 0.67 does).
+GROW_MAX_FRACTION = 0.53
+#: the grains' radii grow at most at this fraction of the servo's top speed (1 m/s without a servo):
+#: slow next to the platen, so growth adds little kinetic energy
+GROW_SPEED_FRACTION = 0.25
+#: relaxation after growth, as a fraction of the growth steps
+RELAX_FRACTION = 0.25
+
+
+def grow_factor(scene: Scene) -> float:
+    """Diameter ratio after / before growth: (grow_to_fraction / volume_fraction)^(1/3); 1 without growth."""
+    ins = scene.insertion
+    if ins.method != "grow":
+        return 1.0
+    return (ins.grow_to_fraction / ins.volume_fraction) ** (1.0 / 3.0)
+
+
+def grow_steps(scene: Scene, dt: float) -> tuple[int, int]:
+    """(growth, relaxation) steps of method "grow" ((0, 0) otherwise): the largest radius grows by
+    r (1 - 1/g) at GROW_SPEED_FRACTION of the servo's top speed, rounded up to 100 steps; relaxation
+    RELAX_FRACTION of that (at least 100). The scene's grow_steps / relax_steps win."""
+    ins = scene.insertion
+    if ins.method != "grow":
+        return 0, 0
+    speed = GROW_SPEED_FRACTION * (scene.walls.servo.vel_max_m_s if scene.walls.servo is not None else 1.0)
+    dr = max(scene.particles.diameters_m) / 2 * (1.0 - 1.0 / grow_factor(scene))
+    g = ins.grow_steps if ins.grow_steps is not None else max(100, 100 * math.ceil(dr / (speed * dt) / 100))
+    r = ins.relax_steps if ins.relax_steps is not None else max(100, 100 * math.ceil(RELAX_FRACTION * g / 100))
+    return g, r
+
+
+def start_steps(scene: Scene, dt: float) -> int:
+    """Steps before the first stage: the growth and relaxation of method "grow", else 0."""
+    return sum(grow_steps(scene, dt))
+
+
+# ---------------------------------------------------------------- when a loading stage has settled
+#: The pack's state used for its wave speed: solid fraction and coordination of a jammed, loaded pack
+PACK_SOLID_FRACTION = 0.6
+PACK_COORDINATION = 6.0
+#: default settle window: this many compression-wave transits of the pack (rounded up to whole output
+#: intervals, at least SETTLE_MIN_INTERVALS)
+SETTLE_TRANSITS = 10
+SETTLE_MIN_INTERVALS = 2
+#: default plateau after settling, in settle windows
+PLATEAU_WINDOWS = 1
+
+
+def servo_gap_m(scene: Scene) -> float:
+    """The cell's height along the servo's axis (the insertion box; the whole domain without a servo)."""
+    lo, hi = insertion_box(scene)
+    servo = scene.walls.servo
+    if servo is None:
+        return max(h - l for l, h in zip(lo, hi))
+    i = AXES.index(next(m.axis for m in scene.walls.meshes if m.name == servo.mesh))
+    return hi[i] - lo[i]
+
+
+def pack_modulus_pa(scene: Scene, stress_pa: float) -> float:
+    """Constrained (oedometric) modulus M = d sigma / d eps of the loaded pack at `stress_pa`, from
+    Walton's (1987) sigma ~ eps^(3/2): M = 1.5 sigma / eps, at PACK_SOLID_FRACTION and PACK_COORDINATION."""
+    mat = particle_material(scene)
+    eps = walton_oedometric_strain(stress_pa, PACK_SOLID_FRACTION, PACK_COORDINATION,
+                                   mat.youngs_modulus_pa, mat.poissons_ratio)
+    return 1.5 * stress_pa / eps
+
+
+def pack_transit_s(scene: Scene, stress_pa: float) -> float:
+    """Time a compression wave takes to cross the pack: d_pack / c, c = sqrt(M / rho_pack),
+    rho_pack = PACK_SOLID_FRACTION x grain density (scaled), d_pack the servo gap."""
+    rho = PACK_SOLID_FRACTION * particle_material(scene).density_kg_m3
+    return servo_gap_m(scene) / math.sqrt(pack_modulus_pa(scene, stress_pa) / rho)
+
+
+def _first_target(scene: Scene) -> float | None:
+    return next((s.target_stress_pa for s in scene.stages if s.target_stress_pa is not None), None)
+
+
+def settle_window_steps(scene: Scene, stage, dt: float) -> int:
+    """The settle window of a loading stage, whole output intervals: the stage's settle_window_steps
+    rounded up, else SETTLE_TRANSITS transits of a compression wave across the pack at the scene's lowest
+    closure stress (the slowest wave: c grows as sigma^(1/6)), at least SETTLE_MIN_INTERVALS intervals."""
+    every = scene.outputs.every_steps
+    if stage.settle_window_steps is not None:
+        return every * max(1, math.ceil(stage.settle_window_steps / every))
+    lowest = min(s.target_stress_pa for s in scene.stages if s.target_stress_pa is not None)
+    steps = SETTLE_TRANSITS * pack_transit_s(scene, lowest) / dt
+    return every * max(SETTLE_MIN_INTERVALS, math.ceil(steps / every))
+
+
+def plateau_steps(scene: Scene, stage, dt: float) -> int:
+    """The held plateau after settling: the stage's plateau_steps, else PLATEAU_WINDOWS settle windows."""
+    if stage.plateau_steps is not None:
+        return stage.plateau_steps
+    return PLATEAU_WINDOWS * settle_window_steps(scene, stage, dt)
 
 
 def characteristic_speed(scene: Scene) -> float:
@@ -166,18 +272,56 @@ def servo_force(scene: Scene, area_m2: float, stress_pa: float | None) -> float 
 
 
 def stage_windows(scene: Scene, dt: float) -> list[dict]:
-    """Each stage's steps and its step window (first_step, last_step] as both decks run them."""
-    out, step = [], 0
+    """Each stage's planned steps and step window (first_step, last_step] as both decks would run them
+    to the end: a settling stage's window is its cap (it ends earlier once settled; the log says where,
+    tables.stage_ends). The first stage starts after the growth of method "grow" (start_steps).
+    A settling stage also has `settle` (window steps, output interval, tolerance, plateau steps)."""
+    out, step = [], start_steps(scene, dt)
     for st, (name, n) in zip(scene.stages, stage_steps(scene, dt)):
-        out.append(dict(name=name, steps=n, first_step=step, last_step=step + n,
-                        target_stress_pa=st.target_stress_pa))
+        w = dict(name=name, steps=n, first_step=step, last_step=step + n,
+                 target_stress_pa=st.target_stress_pa, settle=None)
+        if st.settles:
+            win, plat = settle_window_steps(scene, st, dt), plateau_steps(scene, st, dt)
+            w["settle"] = dict(window_steps=win, every=scene.outputs.every_steps, chunks=win // scene.outputs.every_steps,
+                               tolerance=st.settle_tolerance, plateau_steps=min(plat, n))
+        out.append(w)
         step += n
     return out
 
 
 def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
-    return [(s.name, s.steps if s.steps is not None else max(1, round(s.duration_s / dt)))
+    """(name, planned steps) per stage: fixed lengths, and the caps of settling stages."""
+    return [(s.name, s.steps if s.steps is not None else max(1, round(s.length_s / dt)))
             for s in scene.stages]
+
+
+def predicted_stage_steps(scene: Scene, dt: float, capped: bool = True) -> list[tuple[str, int]]:
+    """(name, steps) each stage is predicted to run: fixed stages their length; a settling stage the
+    approach (the first loading stage: approach_steps), the platen's travel through the stage's strain
+    increment at its top speed (Walton's strain at PACK_SOLID_FRACTION, PACK_COORDINATION), the servo's
+    relaxation to the tolerance (time constant tau = h eps / (1.5 v_max kp): the load law's gain on the
+    pack's modulus M = 1.5 sigma / eps), the settle window and the plateau; at most the cap."""
+    out, prev, approach = [], 0.0, approach_steps(scene, dt)
+    servo = scene.walls.servo
+    mat = particle_material(scene)
+    h = servo_gap_m(scene)
+    for st, (name, n) in zip(scene.stages, stage_steps(scene, dt)):
+        target = st.target_stress_pa
+        if not st.settles:
+            out.append((name, n))
+        else:
+            eps = lambda p: walton_oedometric_strain(p, PACK_SOLID_FRACTION, PACK_COORDINATION,
+                                                     mat.youngs_modulus_pa, mat.poissons_ratio)
+            inc = max(0.0, eps(target) - eps(prev)) if target > prev else 0.0
+            v = servo.vel_max_m_s
+            tau = h * eps(target) / (1.5 * v * max(min(servo.kp, 1.0), 1e-3))
+            steps = (approach + (inc * h / v + tau * math.log(1.0 / st.settle_tolerance)) / dt
+                     + settle_window_steps(scene, st, dt) + plateau_steps(scene, st, dt))
+            out.append((name, min(n, math.ceil(steps)) if capped else math.ceil(steps)))
+            approach = 0
+        if target is not None:
+            prev = target
+    return out
 
 
 def approach_steps(scene: Scene, dt: float) -> int:
@@ -196,13 +340,14 @@ def approach_steps(scene: Scene, dt: float) -> int:
 
 
 def phase_steps(scene: Scene, dt: float) -> tuple[int, int]:
-    """(loose, loaded) steps: the stages before the first one with a closure stress and that stage's
+    """(loose, loaded) steps, of the predicted stage lengths (predicted_stage_steps): the growth of
+    method "grow", the stages before the first one with a closure stress and that stage's
     approach (:func:`approach_steps`) are loose; the rest of the run holds a jammed, loaded pack, which
     costs several times more per particle-step (more contacts, measured by the cost model, cost.py)."""
     left = approach_steps(scene, dt)
-    loose = loaded = 0
+    loose, loaded = start_steps(scene, dt), 0
     started = False
-    for stage, (_, n) in zip(scene.stages, stage_steps(scene, dt)):
+    for stage, (_, n) in zip(scene.stages, predicted_stage_steps(scene, dt)):
         started = started or (scene.walls.servo is not None and stage.target_stress_pa is not None)
         take = n if not started else min(n, left)
         if started:
@@ -210,6 +355,46 @@ def phase_steps(scene: Scene, dt: float) -> tuple[int, int]:
         loose += take
         loaded += n - take
     return loose, loaded
+
+
+#: the quasi-static limit of the inertial number I = strain rate x d x sqrt(rho / P) (GDR MiDi 2004,
+#: Eur. Phys. J. E 14:341: below about 1e-3 the response no longer depends on the strain rate)
+INERTIAL_NUMBER_LIMIT = 1e-3
+
+
+def inertial_number(strain_rate_s: float, diameter_m: float, density: float, pressure_pa: float) -> float:
+    """I = strain rate x d x sqrt(rho / P) (GDR MiDi 2004). NaN for a pressure that is not positive."""
+    if not pressure_pa > 0:
+        return math.nan
+    return abs(strain_rate_s) * diameter_m * math.sqrt(density / pressure_pa)
+
+
+def predicted_inertial_numbers(scene: Scene, dt: float) -> list[tuple[str, float]]:
+    """(stage, I) per loading stage while the pack deforms: the stage's strain increment (Walton's strain
+    at PACK_SOLID_FRACTION, PACK_COORDINATION) over the time the platen takes for it (its travel at the top
+    speed plus the servo's relaxation to the tolerance, as in predicted_stage_steps; not the held window),
+    the largest grain diameter, the scaled density and the stage's closure stress. Density scaling leaves
+    that time alone, so I grows as sqrt(density_scaling)."""
+    servo = scene.walls.servo
+    if servo is None:
+        return []
+    mat = particle_material(scene)
+    d = max(scene.particles.diameters_m)
+    h = servo_gap_m(scene)
+    v = servo.vel_max_m_s
+    eps = lambda p: walton_oedometric_strain(p, PACK_SOLID_FRACTION, PACK_COORDINATION,
+                                             mat.youngs_modulus_pa, mat.poissons_ratio)
+    out, prev = [], 0.0
+    for st in scene.stages:
+        p = st.target_stress_pa
+        if p is None:
+            continue
+        inc = abs(eps(p) - eps(prev))
+        tau = h * eps(p) / (1.5 * v * max(min(servo.kp, 1.0), 1e-3))
+        moving = inc * h / v + tau * math.log(1.0 / st.settle_tolerance)
+        out.append((st.name, inertial_number(inc / moving, d, mat.density_kg_m3, p)))
+        prev = p
+    return out
 
 
 def neighbor_skin(scene: Scene) -> float:
@@ -272,6 +457,23 @@ def stability_problems(scene: Scene) -> list[str]:
                         f"({th:.3g} s) in only {th / dt:.1f} steps; allowed: at least "
                         f"{MIN_STEPS_PER_CONTACT:g} (lower rayleigh_fraction to at most "
                         f"{th / MIN_STEPS_PER_CONTACT / tr:.3g})")
+    ins = scene.insertion
+    if ins.method == "grow" and not ins.grow_to_fraction < GROW_MAX_FRACTION:
+        problems.append(f"insertion.grow_to_fraction {ins.grow_to_fraction:g} overshoots: growth must stop "
+                        f"below jamming, so it is allowed above volume_fraction ({ins.volume_fraction:g}) "
+                        f"and below {GROW_MAX_FRACTION:g} (the servo-loaded pack jams at 0.53; growing "
+                        f"further pre-stresses it, docs/engines.md section 7)")
+    # density scaling trades inertia for a longer step: refuse it where the pack would leave the
+    # quasi-static regime (unscaled scenes keep their real inertia and are not refused on I)
+    if (scene.material.density_scaling > 1.0 and scene.walls.servo is not None
+            and any(s.target_stress_pa is not None for s in scene.stages)):
+        for name, inum in predicted_inertial_numbers(scene, dt):
+            if inum > INERTIAL_NUMBER_LIMIT:
+                problems.append(f"stage '{name}': predicted inertial number I = {inum:.3g} is above the "
+                                f"quasi-static limit {INERTIAL_NUMBER_LIMIT:g} (GDR MiDi 2004): lower "
+                                f"material.density_scaling ({scene.material.density_scaling:g}) or "
+                                f"walls.servo.vel_max_m_s")
+                break
     servo = scene.walls.servo
     if servo is not None:
         limit = servo_speed_limit(neighbor_skin(scene), dt)

@@ -8,7 +8,9 @@ documented in :data:`SCHEMA` (units in the names); the plateau columns in :data:
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import os
 from pathlib import Path
 
@@ -93,11 +95,6 @@ _LOG_NAMES = ("log.liggghts", "log.lammps")
 
 
 # ---------------------------------------------------------------- manifest
-def _need(cond: bool, path: Path, msg: str) -> None:
-    if not cond:
-        raise ParseError(path, msg)
-
-
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
@@ -218,6 +215,118 @@ def stress_table(run_dir: str | os.PathLike, *, dt_s: float | None = None) -> pd
     return _table_from_folder(run_dir, dt_s)
 
 
+_MARK = re.compile(r"^demdeck (?:stage (\w+) (ends at|hit its cap at|plateau from)|(growth) ends at) step (\d+)\s*$",
+                   re.M)
+
+
+def stage_ends(run_dir: str | os.PathLike) -> dict:
+    """What the deck's own markers say about how its stages really ran, from the run's log (the screen
+    if there is no log): {"ends": {stage: step}, "plateau_from": {stage: step}, "capped": {stage: step},
+    "growth_end": step or None}. A settling stage (until = "settled") ends before its cap (the manifest's
+    planned window) once the servo has settled; the deck prints `demdeck stage NAME ends at step N`."""
+    run_dir = Path(run_dir)
+    out = {"ends": {}, "plateau_from": {}, "capped": {}, "growth_end": None}
+    texts = []
+    log = find_log(run_dir)
+    for f in ([log] if log is not None else []) + [run_dir / "screen.txt"]:
+        try:
+            texts.append(f.read_bytes().decode("utf-8", errors="replace"))
+        except OSError:
+            continue
+        if _MARK.search(texts[-1]):
+            break
+    # a resumed run: the parts before it first, each up to the checkpoint the next one started from
+    for m, until in _part_marks(run_dir) + [(m, None) for m in _MARK.finditer(texts[-1] if texts else "")]:
+        name, what, growth, step = m.group(1), m.group(2), m.group(3), int(m.group(4))
+        if until is not None and step > until:
+            continue
+        if growth:
+            out["growth_end"] = step
+        else:
+            key = {"ends at": "ends", "hit its cap at": "capped", "plateau from": "plateau_from"}[what]
+            out[key][name] = step
+    return out
+
+
+#: a resumed run's parts (run/resume.py): {"parts": [{"part": n, "until_step": Z, "log", "screen",
+#: "averages": the files of the part that stopped, set aside; "resumed_from": {"file", "step"}}]}
+RESUME = "resume.json"
+
+
+def resume_parts(run_dir: str | os.PathLike) -> list[dict]:
+    """The earlier parts of a resumed run, oldest first (empty for a run never resumed)."""
+    try:
+        data = json.loads((Path(run_dir) / RESUME).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    parts = data.get("parts") if isinstance(data, dict) else None
+    return [p for p in parts if isinstance(p, dict) and isinstance(p.get("until_step"), int)] if parts else []
+
+
+def _part_marks(run_dir: Path) -> list:
+    out = []
+    for p in resume_parts(run_dir):
+        for key in ("log", "screen"):
+            try:
+                text = (Path(run_dir) / p[key]).read_bytes().decode("utf-8", errors="replace")
+            except (KeyError, TypeError, OSError):
+                continue
+            if _MARK.search(text):
+                out += [(m, p["until_step"]) for m in _MARK.finditer(text)]
+                break
+    return out
+
+
+def joined_averages(run_dir: str | os.PathLike, m) -> pd.DataFrame:
+    """The averages file of manifest `m`; for a resumed run the parts before it joined in front, each
+    up to the checkpoint the next part started from, so that every step is there once."""
+    run_dir = Path(run_dir)
+    apath = run_dir / m.averages.file
+    frames = []
+    for p in resume_parts(run_dir):
+        f = p.get("averages")
+        if not f or not (run_dir / f).is_file():
+            continue
+        try:
+            a = read_avetime(run_dir / f, m.averages.columns)
+        except ParseError:
+            continue  # an empty part (stopped before its first average)
+        frames.append(a[a["step"] <= p["until_step"]])
+    if apath.is_file() and apath.stat().st_size:
+        frames.append(read_avetime(apath, m.averages.columns))
+    elif not frames:
+        if not apath.is_file():
+            raise ParseError(apath, "averages file listed in outputs.json is missing")
+        return read_avetime(apath, m.averages.columns)
+    out = pd.concat(frames, ignore_index=True)
+    return out.drop_duplicates("step", keep="last").sort_values("step", kind="stable").reset_index(drop=True)
+
+
+def final_step(run_dir: str | os.PathLike, total_steps: int, last_stage: str | None = None) -> int:
+    """The step a completed run ends at: its last stage's real end (the log's marker) when the deck
+    printed one, else the manifest's total_steps (the sum of the planned windows: caps of settling stages)."""
+    ends = stage_ends(run_dir)["ends"]
+    if last_stage is not None and last_stage in ends:
+        return int(ends[last_stage])
+    return int(total_steps)
+
+
+def real_stages(planned: list[dict], marks: dict) -> list[dict]:
+    """Stage windows as the run really ran them: each stage starts where the one before it ended (the
+    log's markers, :func:`stage_ends`) and ends at its own marker; a stage without a marker (the run has
+    not got there, or an older deck) keeps its planned length from its real start."""
+    out, shift = [], 0
+    for k, s in enumerate(planned):
+        first = s["first_step"] + shift if k else s["first_step"]
+        if k and out:
+            first = out[-1]["last_step"]
+        end = marks.get("ends", {}).get(s["name"])
+        last = end if end is not None and end >= first else first + (s["last_step"] - s["first_step"])
+        out.append({**s, "first_step": first, "last_step": last, "planned_last_step": s["last_step"],
+                    "capped": s["name"] in marks.get("capped", {})})
+    return out
+
+
 def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd.DataFrame:
     m = load_manifest(mpath)
     if not m.walls:
@@ -225,14 +334,12 @@ def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd
     dt = dt_arg if dt_arg is not None else m.dt_s
     if dt is None:
         raise ParseError(mpath, "manifest has no dt_s; pass --dt")
-    stages = [s.model_dump() for s in m.stages]
+    marks = stage_ends(run_dir)
+    stages = real_stages([s.model_dump() for s in m.stages], marks)
 
     avg = None
     if m.averages is not None:
-        apath = run_dir / m.averages.file
-        if not apath.is_file():
-            raise ParseError(apath, "averages file listed in outputs.json is missing")
-        avg = read_avetime(apath, m.averages.columns)
+        avg = joined_averages(run_dir, m)
 
     frames = []
     for w in m.walls:
@@ -276,7 +383,11 @@ def _table_from_manifest(run_dir: Path, mpath: Path, dt_arg: float | None) -> pd
             df["mean_normal_stress_pa"] = df["mean_force_n"] / float(w.area_m2)
         df["target_stress_pa"] = _targets(steps, stages) if w.kind == "servo" else np.nan
         frames.append(df)
-    return _finish(frames, [w.name for w in m.walls])
+    table = _finish(frames, [w.name for w in m.walls])
+    # the deck's own settling: plateaus() holds each settled stage's plateau window from here
+    table.attrs["plateau_from"] = {k: v for k, v in marks["plateau_from"].items() if k not in marks["capped"]}
+    table.attrs["capped"] = sorted(marks["capped"])
+    return table
 
 
 def servo_stress(run_dir: str | os.PathLike) -> dict[int, float]:
@@ -287,7 +398,7 @@ def servo_stress(run_dir: str | os.PathLike) -> dict[int, float]:
     servo = [w for w in m.walls if w.kind == "servo"]
     if m.averages is None or not servo:
         return {}
-    avg = read_avetime(run_dir / m.averages.file, m.averages.columns)
+    avg = joined_averages(run_dir, m)
     n_in = np.asarray(servo[0].inward_normal, dtype=np.float64)
     f = _project(avg, servo[0].name, (".fx", ".fy", ".fz"), n_in / np.linalg.norm(n_in))
     if f is None:
@@ -370,7 +481,8 @@ def _table_from_folder(run_dir: Path, dt_arg: float | None) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------- plateaus
-def plateaus(table: pd.DataFrame, fraction: float = 0.5, tolerance: float = 0.05) -> pd.DataFrame:
+def plateaus(table: pd.DataFrame, fraction: float = 0.5, tolerance: float = 0.05,
+             plateau_from: dict[str, int] | None = None) -> pd.DataFrame:
     """Per stage and wall: mean and std of ``mean_normal_stress_pa`` and ``normal_stress_pa`` over the
     last ``fraction`` of the stage's rows (by step) once the servo has settled, the servo target and the
     relative error.
@@ -378,6 +490,10 @@ def plateaus(table: pd.DataFrame, fraction: float = 0.5, tolerance: float = 0.05
     A loading stage starts with the platen's approach; averaging it in would mix the approach with the
     held load. So in a stage with a servo target the window never starts before the first step at which
     the servo wall's averaged stress is within ``tolerance`` of its target (``settled_step``).
+
+    A stage that ended when the deck found its servo settled (until = "settled") has a plateau window
+    of its own: the rows after ``plateau_from[stage]`` (the log's `plateau from` marker; by default the
+    table's ``attrs["plateau_from"]``, which stress_table sets), and that step is its ``settled_step``.
 
     Columns as in :data:`PLATEAU_SCHEMA`; stages ordered by their first step, walls in the order they
     first appear in ``table``.  Rows without a stage are left out.
@@ -392,16 +508,21 @@ def plateaus(table: pd.DataFrame, fraction: float = 0.5, tolerance: float = 0.05
     t = table[table["stage"].notna()]
     stage_order = list(t.groupby("stage", sort=False)["step"].min().sort_values(kind="stable").index)
     wall_order = list(dict.fromkeys(t["wall"]))
+    held = dict(table.attrs.get("plateau_from") or {}) if plateau_from is None else dict(plateau_from)
     for stage in stage_order:
-        settled = _settled_step(t[t["stage"] == stage], tolerance)
+        own = held.get(stage)
+        settled = int(own) if own is not None else _settled_step(t[t["stage"] == stage], tolerance)
         for wall in wall_order:
             g = t[(t["stage"] == stage) & (t["wall"] == wall)].sort_values("step", kind="stable")
             if g.empty:
                 continue
-            k = max(1, math.ceil(fraction * len(g)))
-            win = g.iloc[len(g) - k:]
-            if settled >= 0:
-                win = win[win["step"] >= settled]
+            if own is not None and (g["step"] > own).any():
+                win = g[g["step"] > own]
+            else:
+                k = max(1, math.ceil(fraction * len(g)))
+                win = g.iloc[len(g) - k:]
+                if settled >= 0:
+                    win = win[win["step"] >= settled]
             mns = win["mean_normal_stress_pa"].astype(float)
             ns = win["normal_stress_pa"].astype(float)
             targets = win["target_stress_pa"].astype(float).dropna()

@@ -72,7 +72,7 @@ def test_records_are_stored_kept_bounded_and_ignore_garbage():
 
 
 def test_the_approach_is_the_loose_phase():
-    scene = load_scene(STUDIES / "proppant_compression.toml").scene
+    scene = load_scene(STUDIES / "proppant_compression_reference.toml").scene
     dt, _ = physics.timestep(scene)
     est = cost.estimate(scene)
     # inserted at 0.35 between platens 6 mm apart: the platen travels 6 mm x (1 - 0.35 / 0.53) at 1 m/s
@@ -80,7 +80,7 @@ def test_the_approach_is_the_loose_phase():
                                                             rel=0.01)  # particle count rounded
     assert est.loose_steps == 100 + physics.approach_steps(scene, dt)     # the fill stage, then the approach
     assert est.loose_steps + est.loaded_steps == est.steps
-    short = load_scene(STUDIES / "proppant_compression.toml",
+    short = load_scene(STUDIES / "proppant_compression_reference.toml",
                        ['stages=[{name="fill", steps=100}, {name="load", steps=1000, closure_stress_psi=2000}]'])
     assert cost.estimate(short.scene).loaded_steps == 0          # ends before the pack jams
 
@@ -92,7 +92,7 @@ def test_a_real_run_is_recorded_by_phase_and_the_estimate_uses_it(tmp_path):
     result = json.loads((tmp_path / "run" / "result.json").read_text())
     assert rec["particles"] == result["particles"]
     assert rec["loose_steps"] > 0 and rec["loaded_steps"] > 0      # the platen reached the pack and held it
-    assert rec["loose_steps"] + rec["loaded_steps"] == result["total_steps"]
+    assert rec["loose_steps"] + rec["loaded_steps"] == result["steps_completed"]   # a settled stage ends before its cap
     assert 0 < rec["loose_s"] + rec["loaded_s"] < rec["core_s"] == pytest.approx(result["wall_s"], rel=1e-3)
     # per particle-step, the held pack costs more than the loose grains do
     assert rec["loaded_s"] / rec["loaded_steps"] > rec["loose_s"] / rec["loose_steps"]

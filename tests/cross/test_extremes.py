@@ -200,7 +200,7 @@ SQUEEZE = {
                          {"name": "upper", "axis": "z", "position_m": 0.000401}],
               "servo": {"mesh": "upper", "vel_max_m_s": 0.05, "kp": 1e4}},
     "insertion": {"particles": [{"diameter_m": 0.0004, "position_m": [0.0, 0.0, 0.0002]}]},
-    "stages": [{"name": "press", "steps": 12000, "closure_stress_pa": 2e6}],
+    "stages": [{"name": "press", "steps": 12000, "closure_stress_pa": 2e6, "until": "duration"}],  # chatter over a fixed stage
     "outputs": {"every_steps": 1, "particles_text_every_steps": 10},
 }
 

@@ -287,7 +287,10 @@ def test_signal_message_inside_a_screen_row(tmp_path, reference):
     can land inside a thermo row of the screen; read_log rejoins the row: the screen gives the log's rows."""
     from demdeck.parsers import read_log
 
-    out = write_run_dir(prepare(load_scene(SMOKE), "liggghts"), tmp_path / "run")
+    # a fixed-length stage: LIGGGHTS' handler stops the current `run`, and a settling stage's loop would
+    # go on with its next chunk (demdeck's runner kills the process group instead of signalling it)
+    fixed = load_scene(SMOKE, ['stages[load].until="duration"'])
+    out = write_run_dir(prepare(fixed, "liggghts"), tmp_path / "run")
     with open(out / "screen.txt", "wb") as screen:
         proc = subprocess.Popen(["liggghts", "-in", "in.deck", "-log", "log.liggghts"], cwd=out, stdout=screen,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -507,12 +510,12 @@ def test_lammps_dump_budget_is_an_upper_bound_of_what_the_engine_wrote(tmp_path)
 def test_budget_refuses_a_scene_that_would_fill_the_disk():
     """Particle dumps every 10 steps of the proppant scene: about 2.6 GB, above the 2 GB default."""
     heavy = ["outputs.particles_vtk_every_steps=10"]
-    loaded = load_scene(ROOT / "studies/proppant_compression.toml", heavy)
+    loaded = load_scene(ROOT / "studies/proppant_compression_reference.toml", heavy)  # fixed stages: 161 k steps
     with pytest.raises(SceneError, match=r"would write about 2\.\d+ GB: .*particle VTK .*max_output_bytes = 2 GB") as e:
         prepare(loaded, "liggghts")
     assert "\n" not in str(e.value)
     # the budget can be raised, or switched off
-    assert prepare(load_scene(ROOT / "studies/proppant_compression.toml", heavy + ["outputs.max_output_bytes=0"]),
+    assert prepare(load_scene(ROOT / "studies/proppant_compression_reference.toml", heavy + ["outputs.max_output_bytes=0"]),
                    "liggghts")
     small = load_scene(SMOKE, ["outputs.max_output_bytes=100000"])
     with pytest.raises(SceneError, match="outputs.max_output_bytes"):

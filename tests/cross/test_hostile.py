@@ -158,6 +158,28 @@ COMMANDS = {e: template_commands(e) for e in ENGINES}
 FORBIDDEN = {"shell", "python", "include", "jump", "label", "next", "print", "log", "write_restart",
              "write_data", "write_dump", "read_restart", "clear", "quit", "plugin"}
 PROCESSORS_LINE = "processors ${px} ${py} ${pz}"
+# The deck's own control lines (settling stages' label / if / jump loops, their markers, the stage-end
+# write_dumps, issue 13): allowed only in exactly these shapes, a stage name (scene.model.NAME_RE) and
+# numbers the only things a scene puts in them
+_N, _X = r"[A-Za-z][A-Za-z0-9_]{0,31}", r"[-+]?[0-9.]+(?:e[-+]?[0-9]+)?"
+CONTROL_LINES = [re.compile(r) for r in (
+    rf"variable {_N}_cap equal \$\(step\)\+\d+",
+    rf"variable {_N}_ok equal 0",
+    rf"label {_N}_(?:loop|hold)",
+    rf"variable {_N}_next equal \(floor\(step/\d+\)\+1\)\*\d+",
+    rf"variable ({_N})_to equal \(v_\1_next\+\$\{{\1_cap\}}-abs\(v_\1_next-\$\{{\1_cap\}}\)\)/2",
+    rf"run \$\{{{_N}_to\}} upto",
+    rf"variable {_N}_err equal abs\(f_wf\[\d+\]/\({_X}\)-1\)",
+    rf'if "\$\{{({_N})_err\}} <= {_X}" then "variable \1_ok equal \$\(v_\1_ok\+1\)" else "variable \1_ok equal 0"',
+    rf'if "\$\{{({_N})_ok\}} >= \d+" then "jump SELF \1_hold"',
+    rf'if "\$\(step\) >= \$\{{({_N})_cap\}}" then "print \'demdeck stage \1 hit its cap at step \$\(step\)\'" '
+    rf'"jump SELF \1_hold"',
+    rf"jump SELF {_N}_loop",
+    rf'print "demdeck stage {_N} (?:plateau from|ends at) step \$\(step\)"',
+    r'print "demdeck growth ends at step \$\(step\)"',
+    rf"write_dump all (?:custom|local) post/stage_{_N}_(?:particles|contacts)\.txt [A-Za-z0-9_ \[\]]+"
+    r"(?: modify format float %\.15g)?",
+)]
 
 
 def assert_safe_deck(engine: str, files: dict) -> None:
@@ -172,6 +194,8 @@ def assert_safe_deck(engine: str, files: dict) -> None:
         for k, line in enumerate(text.splitlines(), 1):
             s = line.strip()
             if not s or s.startswith("#"):
+                continue
+            if any(r.fullmatch(s) for r in CONTROL_LINES):
                 continue
             word = s.split()[0]
             assert word in allowed, f"{name}:{k}: command {word!r} is not one of the templates' commands"

@@ -106,7 +106,7 @@ def check_finished_intact(out: Path, first_seen: dict[str, str]) -> int:
     for cid, case in done_cases(out).items():
         r = json.loads((case / "result.json").read_text())
         assert r["status"] == "completed" and r.get("complete", True), (cid, r.get("reason"))
-        assert r["steps_completed"] == r["total_steps"]
+        assert r["steps_completed"] == max(r["stage_ends"].values())  # the last stage ran to its (real) end
         table = read_stress_table(case / "stress.parquet")
         again = stress_table(case)
         assert table.equals(again), f"{cid}: its table is not what its outputs give"

@@ -41,8 +41,7 @@ def test_deck_holds_only_what_the_scene_needs():
     assert "cohesion" not in deck and "rolling_friction" not in deck and "custom/vtk" not in deck
     assert "hard_particles yes" in deck  # 70 GPa > 1 GPa
     bare = _deck("outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0")
-    assert "dump" not in bare.replace("dump sp_load all custom", "").replace("dump sc_load all local", "") \
-        .replace("dumped at each loading stage", "").replace("undump", "")   # only the stage-end pack
+    assert "dump" not in re.sub(r"write_dump all (custom|local) post/stage_\w+", "", bare)   # only the stage-end pack
     soft = _deck("material.softening=1000")  # grains 70 MPa, platens 200 MPa
     assert "hard_particles" not in soft
     rich = _deck("contact.rolling_friction=0.1", "contact.cohesion_energy_density_j_m3=1e5",

@@ -141,7 +141,7 @@ def test_servo_integral_and_derivative_terms_only_when_asked():
 
 # ---------------------------------------------------------------- insertion
 def test_random_insertion_is_seeded_non_overlapping_and_inside():
-    scene = load_scene(STUDIES / "proppant_compression.toml").scene
+    scene = load_scene(STUDIES / "proppant_compression_reference.toml").scene
     a, requested = random_positions(scene)
     b, _ = random_positions(scene)
     assert np.array_equal(a, b) and requested == physics.particle_count(scene)
@@ -235,7 +235,8 @@ def test_unstable_scene_is_refused_like_on_liggghts():
 def test_manifest_has_the_liggghts_schema():
     lig = prepare(load_scene(SMOKE), "liggghts").deck.manifest.as_json()
     lmp = _prep().deck.manifest.as_json()
-    assert set(lig) <= set(lmp)  # one Manifest type for both engines
+    # one Manifest type for both engines; checkpoints (`demdeck run --resume`) are LIGGGHTS' only so far
+    assert set(lig) - {"checkpoints"} <= set(lmp) and "checkpoints" not in lmp
     assert set(lmp) - set(lig) <= {"particle_dumps"} and lig["not_written"] == []
     assert lmp["engine"] == "lammps" and lmp["averages"] == lig["averages"]
     for key in ("dt_s", "output_every", "total_steps", "stages"):

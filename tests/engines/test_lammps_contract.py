@@ -51,7 +51,8 @@ def test_renders_or_refuses_by_declared_capabilities(path, overrides, engine):
         assert deck.files[deck.main].lstrip().startswith("# demdeck")
         man = deck.manifest.as_json()
         assert {"engine", "dt_s", "output_every", "total_steps", "walls", "averages", "stages"} <= set(man)
-        assert man["total_steps"] == sum(s["last_step"] - s["first_step"] for s in man["stages"])
+        assert man["total_steps"] == (man.get("growth_end_step") or 0) + sum(s["last_step"] - s["first_step"]
+                                                                             for s in man["stages"])
 
 
 @pytest.mark.parametrize("engine", ENGINES)

@@ -111,11 +111,13 @@ steps = 200
 name = "press"
 steps = 6000
 closure_stress_pa = 2e6
+until = "duration"
 
 [[stages]]
 name = "press_more"
 steps = 4000
 closure_stress_pa = 4e6
+until = "duration"   # one run per stage: the servo law compared step for step
 
 [outputs]
 every_steps = 200
@@ -243,7 +245,7 @@ def test_cli_run_on_lammps_writes_the_liggghts_table_schema(lammps_smoke):
     result = json.loads((out / "result.json").read_text())
     assert result["status"] == "completed" and result["engine"] == "lammps"
     assert result["engine_version"].startswith("20250722")
-    assert result["steps_completed"] == result["total_steps"] and result["particles"] > 100
+    assert result["steps_completed"] == result["stage_ends"]["load"] <= result["total_steps"] and result["particles"] > 100
     for name in ("in.deck", "particles.data", "log.lammps", "screen.txt", "post/wall_forces.txt",
                  "stress.csv", "stress.parquet"):
         assert (out / name).is_file(), name
@@ -259,7 +261,7 @@ def test_cli_run_on_lammps_writes_the_liggghts_table_schema(lammps_smoke):
     assert last.loc["upper", "mean_normal_stress_pa"] == pytest.approx(target, rel=0.05)
     assert last.loc["upper", "wall_position_source"] == "averages"
     assert table["normal_stress_pa"].isna().all()        # no VTK stress maps from this build
-    assert "| step" in proc.stdout
+    assert "Plateaus" in proc.stdout and "| step" not in proc.stdout  # the summary, not the stress table
 
 
 def test_two_ranks_use_mpich_and_the_processor_grid(tmp_path):

@@ -35,7 +35,9 @@ def test_run_writes_result_deck_and_tables(smoke_run):
     assert result["status"] == "completed"
     assert result["engine"] == "liggghts" and result["engine_version"].startswith("LIGGGHTS-PUBLIC 3.8")
     assert result["scene_id"] == json.loads((out / "scene.json").read_text())["scene_id"]
-    assert result["steps_completed"] == result["total_steps"] > 0
+    # the loading stage ends once its servo has settled, before its cap (total_steps: every cap)
+    assert 0 < result["steps_completed"] <= result["total_steps"]
+    assert result["steps_completed"] == result["stage_ends"][load_scene(SMOKE).scene.stages[-1].name]
     for name in ("in.deck", "meshes/lower.stl", "meshes/upper.stl", "log.liggghts", "screen.txt",
                  "post/wall_forces.txt", "stress.csv", "stress.parquet"):
         assert (out / name).is_file(), name
@@ -45,7 +47,7 @@ def test_run_writes_result_deck_and_tables(smoke_run):
         assert col in csv.columns
     assert len(csv) == len(parquet)
     assert set(csv["wall"]) == {"lower", "upper"}
-    assert "| step" in proc.stdout  # the markdown table is printed
+    assert "Response per loading stage" in proc.stdout and "| step" not in proc.stdout  # the summary, not the table
 
 
 def test_quasi_static_compression_balances_and_holds_target(smoke_run):

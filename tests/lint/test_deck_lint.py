@@ -220,7 +220,7 @@ def _plate(path: Path, z: float, h: float) -> None:
     path.write_text(f"solid plate\n{facets}endsolid plate\n")
 
 
-@pytest.mark.parametrize("name,lower,upper,half", [("smoke", 0.0, 0.004, 0.001), ("proppant_compression", 0.0, 0.006, 0.002)])
+@pytest.mark.parametrize("name,lower,upper,half", [("smoke", 0.0, 0.004, 0.001), ("proppant_compression", 0.0, 0.0037, 0.002)])
 def test_golden_liggghts_decks_are_clean(tmp_path, name, lower, upper, half):
     shutil.copy(ROOT / "tests" / "golden" / "liggghts" / f"{name}.deck", tmp_path / "in.deck")
     (tmp_path / "meshes").mkdir()

@@ -89,7 +89,11 @@ def required(scene: Scene, engine: str, mesh_names: list[str]) -> set[tuple[str,
         need.add(("compute", "contacts", "contact/atom"))
         need |= ({("compute", "pairs", "pair/gran/local")} if engine == "liggghts" else
                  {("compute", "pairs_id", "property/local"), ("compute", "pairs_f", "pair/local")})
-        need |= {("dump", f"sp_{s}", "custom") for s in loading} | {("dump", f"sc_{s}", "local") for s in loading}
+        # written with write_dump at each loading stage's real end (issue 13), no dump fixes
+    if ins.method == "grow":   # the dense start's radius growth (fix adapt)
+        need.add(("fix", "grow", "adapt"))
+        if engine == "liggghts":
+            need.add(("compute", "grow_rad", "property/atom"))
     return need
 
 

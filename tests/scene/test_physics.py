@@ -66,7 +66,7 @@ def test_estimate_of_the_proppant_study():
     scene = load_scene(STUDIES / "proppant_compression.toml").scene
     est = cost.estimate(scene)
     assert est.dt_s == pytest.approx(0.2 * est.rayleigh_time_s)
-    assert est.steps == sum(n for _, n in est.stage_steps)
+    assert est.steps == est.start_steps + sum(n for _, n in est.stage_steps)   # growth, then the stages
     assert 1000 < est.particles < 2000
     assert est.predicted_wall_s == pytest.approx(est.particle_steps * est.cost_per_particle_step_loaded_s)
     assert est.cost_per_step_s == 0.0
@@ -86,7 +86,7 @@ def test_particle_count_uses_mass_fractions():
     v3, v4 = math.pi / 6 * 3e-4 ** 3, math.pi / 6 * 4e-4 ** 3
     n3, n4 = 0.3 / v3, 0.7 / v4  # number per unit mass-volume
     mean = (n3 * v3 + n4 * v4) / (n3 + n4)
-    assert physics.particle_count(scene) == int(0.35 * vol / mean)
+    assert physics.particle_count(scene) == int(scene.insertion.grow_to_fraction * vol / mean)
 
 
 def test_dense_loaded_packs_refuse_long_steps():

@@ -94,7 +94,9 @@ def test_cancelled_task_is_resubmitted_and_mpi_case_runs_in_its_allocation(slurm
     subs = _submissions(out)
     assert len(subs) == 2
     (cid, st), = case_states(out).items()
-    assert st.state == "done" and st.outcome["np"] == 2 and st.outcome["job"].startswith(subs[1]["job_id"] + "_")
+    # finished in the new array (TINY's 0.5 mm pack may hit its stage cap on 2 ranks: "unsettled" is a finish too)
+    assert st.state in ("done", "unsettled") and st.outcome["np"] == 2
+    assert st.outcome["job"].startswith(subs[1]["job_id"] + "_")
     result = json.loads((out / "cases" / cid / "result.json").read_text())
     assert result["status"] == "completed" and result["np"] == 2
     assert "ran 1 " in proc.stderr

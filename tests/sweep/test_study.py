@@ -163,10 +163,10 @@ def test_resume_after_sigkill_of_the_driver(tmp_path):
     assert set(after) == set(states) and all(v["state"] == "done" for v in after.values())
     for k, v in before.items():  # no finished case was run again
         assert after[k] == v
-    for h in half:  # the half-written ones were redone from scratch
+    for h in interrupted:  # the half-written ones ran again (a case of `half` may have finished before the kill)
         assert after[h]["state"] == "done" and after[h]["started"] > max(v["finished"] for v in before.values())
         result = json.loads((out / "cases" / h / "result.json").read_text())
-        assert result["status"] == "completed" and result["steps_completed"] == result["total_steps"]
+        assert result["status"] == "completed" and result["steps_completed"] == max(result["stage_ends"].values())
     assert f"ran {len(states) - len(done)} " in proc.stderr
 
     # a finished sweep runs nothing: no file of any case changes, and it takes well under 2 s

@@ -37,6 +37,13 @@ def _dump_files(run_dir: Path, pattern: str | None = None) -> list[tuple[int, Pa
     if not found:
         found += [(s, p, "lammps") for s, p in series("post/particles_*.txt", run_dir)]
         found += [(s, p, "vtk") for s, p in series("post/particles_*.vtk", run_dir)]
+    if man is not None:  # the grains at each loading stage's real end (the deck writes them for the response)
+        from demdeck.parsers.dump import read_dump
+
+        for sd in man.stage_dumps:
+            path = run_dir / sd.particles
+            if path.is_file():
+                found.append((int(read_dump(path, allow_partial_tail=False)["step"].max()), path, "lammps"))
     if not found and man is None:  # a hand-written deck: its particle dumps by content, whatever their name
         from demdeck.tables import particle_series
 
@@ -46,6 +53,16 @@ def _dump_files(run_dir: Path, pattern: str | None = None) -> list[tuple[int, Pa
             if "several particle dump series" in str(exc):
                 raise DemError(str(exc).split(": ", 1)[-1]) from None
     return sorted(found)
+
+
+def _empty_vtk(path: Path) -> bool:
+    """A particle VTK dump without grains (LIGGGHTS' dump at step 0, before the insertion)."""
+    from demdeck.parsers.vtk import read_particles_vtk
+
+    try:
+        return len(read_particles_vtk(path)) == 0
+    except ParseError:
+        return False
 
 
 def run_particles(run_dir: str | os.PathLike, step: int | None = None, pattern: str | None = None) -> pd.DataFrame:
@@ -62,8 +79,8 @@ def run_particles(run_dir: str | os.PathLike, step: int | None = None, pattern: 
     if not dumps:
         raise DemError(f"{run_dir} holds no particle dump (post/particles_*.vtk or .txt): run the scene "
                        f"with outputs.particles_vtk_every_steps > 0")
-    if step is None:
-        s, path, kind = dumps[-1]
+    if step is None:  # the last dump that holds grains (LIGGGHTS' dump at step 0 may precede the insertion)
+        s, path, kind = next((d for d in reversed(dumps) if d[2] != "vtk" or not _empty_vtk(d[1])), dumps[-1])
     else:
         match = [d for d in dumps if d[0] == step]
         if not match:

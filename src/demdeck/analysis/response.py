@@ -52,7 +52,8 @@ RESPONSE_SCHEMA: dict[str, str] = {
     "held_stress_pa": "Plateau mean of the servo platen's every-step averaged normal stress, Pa "
                       "(tables.plateaus).",
     "settled": "True when the servo came within tolerance of the target before the stage ended "
-               "(tables.plateaus settled_step >= 0); a row with settled false is not an answer.",
+               "(tables.plateaus settled_step >= 0) and, for a settling stage (until = \"settled\"), the "
+               "deck found it settled before the stage's cap; a row with settled false is not an answer.",
     "particles": "Grains in the pack (the particle dump at the stage's last step).",
     "gap_m": "Distance between the two platens along the loading axis at the stage's last step, m (servo "
              "position from the averages file, interval mean at the last output step <= the stage's end).",
@@ -83,6 +84,10 @@ RESPONSE_SCHEMA: dict[str, str] = {
     "conductivity_md_ft": "k [mD] x w [ft] (ISO 13503-5 / API RP 19D).",
     "mean_contact_force_n": "Mean normal force over grain-grain contacts, N.",
     "max_contact_force_n": "Largest grain-grain normal force, N.",
+    "inertial_number": "I = strain rate x d50 x sqrt(rho / P) (GDR MiDi 2004), rho the grains' density as "
+                       "the engine saw it (scaled by material.density_scaling), P the closure stress, the strain "
+                       "rate strain_increment over the stage's duration (its real first to last step); "
+                       "quasi-static below 1e-3.",
     "emt_strain_increment": "Walton (1987) effective-medium strain increment from the previous stage's "
                             "closure stress (the first: from zero) to this one's, with this stage's "
                             "solid_fraction_core and coordination_number and E~ = E/(1 - nu^2) of the grains: "
@@ -283,16 +288,19 @@ def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometr
                 d50_m=d50, sauter_diameter_m=sauter)
 
 
-def _read_stage(run_dir: Path, sd) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _read_stage(run_dir: Path, sd, step: int | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The stage's particle and contact snapshot at `step` (its real end, from the log; default the
+    manifest's planned end)."""
     from demdeck.parsers.dump import read_dump
     from demdeck.parsers.local import read_local_dump
 
+    step = sd.step if step is None else step
     p = read_dump(run_dir / sd.particles, allow_partial_tail=False)
-    p = p[p["step"] == sd.step]
+    p = p[p["step"] == step]
     if p.empty:
-        raise ParseError(run_dir / sd.particles, f"holds no snapshot at step {sd.step}")
+        raise ParseError(run_dir / sd.particles, f"holds no snapshot at step {step}")
     p = p.rename(columns={"c_contacts": "contacts"})
-    c = read_local_dump(run_dir / sd.contacts, step=sd.step)
+    c = read_local_dump(run_dir / sd.contacts, step=step)
     cols = list(sd.contact_columns)
     if len(c.columns) - 1 != len(cols):
         raise ParseError(run_dir / sd.contacts, f"has {len(c.columns) - 1} columns, outputs.json says {cols}")
@@ -320,17 +328,23 @@ def response_table(run_dir: str | os.PathLike, table: pd.DataFrame | None = None
     gaps = platen_gaps(table, geo)
     targets = [s.target_stress_pa for s in manifest.stages if s.target_stress_pa is not None]
     jammed = jammed_gap_m(gaps, targets[0]) if targets else math.nan
-    plat = plateaus(table)
+    from demdeck.tables import real_stages, stage_ends
+
+    marks = stage_ends(run_dir)
+    real = {w["name"]: w for w in real_stages([s.model_dump() for s in manifest.stages], marks)}
+    plat = plateaus(table, plateau_from={k: v for k, v in marks["plateau_from"].items() if k not in marks["capped"]})
     plat = plat[plat["wall"] == geo.servo].set_index("stage")
     mat = physics.particle_material(scene)
+    rho_s = physics.true_density(scene)   # the pack width uses the real grains, not the scaled ones
     conc = scene.response.areal_concentration_kg_m2
     windows = {s.name: s for s in manifest.stages}
     rows, prev_strain, prev_stress = [], 0.0, 0.0
     for sd in manifest.stage_dumps:
         if not (run_dir / sd.particles).is_file() or not (run_dir / sd.contacts).is_file():
             continue   # the run stopped before this stage ended
-        parts, cons = _read_stage(run_dir, sd)
-        upto = gaps[gaps["step"] <= sd.step]
+        end = marks["ends"].get(sd.stage, sd.step)
+        parts, cons = _read_stage(run_dir, sd, end)
+        upto = gaps[gaps["step"] <= end]
         if upto.empty:
             continue
         servo_pos = float(table[(table["wall"] == geo.servo) & (table["step"] == int(upto["step"].iloc[-1]))]
@@ -339,25 +353,30 @@ def response_table(run_dir: str | os.PathLike, table: pd.DataFrame | None = None
         target = windows[sd.stage].target_stress_pa
         n_core = 1.0 - pack["solid_fraction_core"]
         k = physics.kozeny_carman_m2(pack["sauter_diameter_m"], n_core)
-        w = physics.pack_width_m(conc, mat.density_kg_m3, n_core)
+        width = physics.pack_width_m(conc, rho_s, n_core)
         strain = float(platen_strain(pack["gap_m"], jammed))
         phi, z = pack["solid_fraction_core"], pack["coordination_number"]
         emt = (physics.walton_oedometric_strain(target, phi, z, mat.youngs_modulus_pa, mat.poissons_ratio)
                - physics.walton_oedometric_strain(prev_stress, phi, z, mat.youngs_modulus_pa, mat.poissons_ratio))
         held = float(plat.loc[sd.stage, "mean_normal_stress_pa"]) if sd.stage in plat.index else math.nan
-        settled = bool(sd.stage in plat.index and int(plat.loc[sd.stage, "settled_step"]) >= 0)
+        settled = bool(sd.stage in plat.index and int(plat.loc[sd.stage, "settled_step"]) >= 0
+                       and sd.stage not in marks["capped"])
+        w = real.get(sd.stage)
+        duration = (w["last_step"] - w["first_step"]) * manifest.dt_s if w is not None and manifest.dt_s else math.nan
+        rate = (strain - prev_strain) / duration if duration and duration > 0 else math.nan
+        inum = physics.inertial_number(rate, pack["d50_m"], mat.density_kg_m3, target)
         rows.append(dict(
-            stage=sd.stage, step=sd.step, closure_stress_pa=target, closure_stress_psi=target / PSI_PA,
+            stage=sd.stage, step=end, closure_stress_pa=target, closure_stress_psi=target / PSI_PA,
             held_stress_pa=held, settled=settled, particles=pack["particles"], gap_m=pack["gap_m"],
             solid_fraction=pack["solid_fraction"], porosity=1.0 - pack["solid_fraction"],
             solid_fraction_core=phi, porosity_core=n_core, void_ratio=n_core / (1.0 - n_core),
             strain=strain, strain_increment=strain - prev_strain, jammed_gap_m=jammed,
             coordination_number=z, rattler_fraction=pack["rattler_fraction"], d50_m=pack["d50_m"],
             sauter_diameter_m=pack["sauter_diameter_m"], permeability_m2=k,
-            permeability_darcy=physics.darcy(k), areal_concentration_kg_m2=conc, pack_width_m=w,
-            conductivity_md_ft=physics.conductivity_md_ft(k, w),
+            permeability_darcy=physics.darcy(k), areal_concentration_kg_m2=conc, pack_width_m=width,
+            conductivity_md_ft=physics.conductivity_md_ft(k, width),
             mean_contact_force_n=pack["mean_contact_force_n"], max_contact_force_n=pack["max_contact_force_n"],
-            emt_strain_increment=emt))
+            inertial_number=inum, emt_strain_increment=emt))
         prev_strain, prev_stress = strain, target
     out = pd.DataFrame(rows, columns=COLUMNS)
     out["settled"] = out["settled"].astype(bool)
@@ -367,6 +386,41 @@ def response_table(run_dir: str | os.PathLike, table: pd.DataFrame | None = None
 def unsettled_stages(response: pd.DataFrame) -> list[str]:
     """Loading stages of a response table whose servo never settled before the stage ended."""
     return [str(s) for s, ok in zip(response["stage"], response["settled"]) if not ok]
+
+
+#: the platen stress left by radius growth (insertion method "grow") must stay below this fraction of
+#: the first loading stage's target, or the start is pre-stressed
+GROWTH_RESIDUAL_LIMIT = 0.10
+
+
+def growth_residual(run_dir: str | os.PathLike, table: pd.DataFrame | None = None) -> dict | None:
+    """Method "grow": the platen stress at the end of growth and relaxation (the averaged platen stress of
+    the last output interval at or before the log's `demdeck growth ends at step N`), against the first
+    loading stage's target: {end_step, residual_stress_pa, first_target_pa, fraction, ok}. None without
+    growth (or without a servo cell)."""
+    from demdeck.tables import stage_ends, stress_table
+
+    run_dir = Path(run_dir)
+    manifest = load_manifest(run_dir)
+    end = stage_ends(run_dir)["growth_end"] or manifest.growth_end_step
+    if end is None or manifest.growth_end_step is None:
+        return None
+    scene = _scene(run_dir)
+    try:
+        geo = cell_geometry(scene, manifest, run_dir)
+    except ValueError:
+        return None
+    if table is None:
+        table = stress_table(run_dir)
+    gaps = platen_gaps(table, geo)
+    upto = gaps[gaps["step"] <= end]
+    targets = [s.target_stress_pa for s in manifest.stages if s.target_stress_pa is not None]
+    if upto.empty or not targets:
+        return None
+    stress = float(upto["platen_stress_pa"].iloc[-1])
+    frac = abs(stress) / targets[0]
+    return {"end_step": int(end), "residual_stress_pa": stress, "first_target_pa": targets[0],
+            "fraction": frac, "ok": bool(frac < GROWTH_RESIDUAL_LIMIT)}
 
 
 def write_response(run_dir: str | os.PathLike, table: pd.DataFrame | None = None) -> pd.DataFrame:
@@ -382,9 +436,20 @@ def write_response(run_dir: str | os.PathLike, table: pd.DataFrame | None = None
         result = json.loads(result_path.read_text())
     except (OSError, ValueError):
         return resp
+    from demdeck.tables import stage_ends
+
     bad = unsettled_stages(resp)
     result["answer"] = "none" if resp.empty else ("unsettled" if bad else "settled")
     result["unsettled_stages"] = bad
+    marks = stage_ends(run_dir)
+    result["capped_stages"] = sorted(marks["capped"])
+    result["stage_ends"] = marks["ends"]
+    try:
+        growth = growth_residual(run_dir, table)
+    except (ParseError, OSError, ValueError, KeyError):
+        growth = None
+    if growth is not None:
+        result["growth"] = growth
     try:
         write_json_atomic(result_path, result)
     except OSError:
@@ -448,8 +513,24 @@ def finish_run(run_dir: str | os.PathLike, table: pd.DataFrame | None, status: s
         if status == "completed":
             warnings.append(f"no response table: {exc}")
         return warnings
+    from demdeck.tables import stage_ends
+
     bad = unsettled_stages(resp)
+    capped = stage_ends(run_dir)["capped"]
+    if capped:
+        warnings.append("unsettled: " + "; ".join(f"stage {k} hit its cap at step {v} before the servo settled"
+                                               for k, v in capped.items())
+                        + " - not an answer (raise the cap: the stage's steps, duration_s or max_duration_s)")
+    bad = [b for b in bad if b not in capped]
     if bad and status == "completed":
         warnings.append(f"unsettled: loading stage(s) {', '.join(bad)} ended before the servo held its target; "
                         f"their rows in response.csv are not an answer (lengthen the stage)")
+    try:
+        growth = growth_residual(run_dir, table)
+    except (ParseError, OSError, ValueError, KeyError):
+        growth = None
+    if growth is not None and not growth["ok"]:
+        warnings.append(f"growth left a platen stress of {growth['residual_stress_pa']:.3g} Pa, "
+                        f"{100 * growth['fraction']:.1f} % of the first target (allowed below "
+                        f"{100 * GROWTH_RESIDUAL_LIMIT:g} %): lower insertion.grow_to_fraction")
     return warnings

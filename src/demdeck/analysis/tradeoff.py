@@ -25,7 +25,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from demdeck.cost import _size
+from demdeck.fsutil import human_bytes
 from demdeck.errors import SceneError, UnsupportedFeature
 
 if TYPE_CHECKING:  # pandas is imported where it is used: `demdeck --help` stays fast
@@ -33,7 +33,9 @@ if TYPE_CHECKING:  # pandas is imported where it is used: `demdeck --help` stays
 
 ROLLING_FRICTION, COHESION_J_M3, DUMP_EVERY, REPEAT = 0.2, 1e5, (1000, 100), 3
 KNOBS = {"rayleigh_fraction": ("timestep.rayleigh_fraction", [0.05, 0.1, 0.2, 0.4, 0.8, 1.0]),
-         "softening": ("material.softening", [1.0, 10.0, 100.0, 1000.0])}
+         "softening": ("material.softening", [1.0, 10.0, 100.0, 1000.0]),
+         # the step grows as sqrt(density_scaling); refused past the quasi-static inertial number (physics)
+         "density_scaling": ("material.density_scaling", [1.0, 2.0, 4.0, 8.0])}
 
 
 QUANTITIES = ("stress_pa", "strain", "packing_fraction")
@@ -220,7 +222,7 @@ def features_figure(df: pd.DataFrame, path: Path, title: str) -> Path:
     left.bar(x, cost.fillna(0), yerr=spread, capsize=3, color="tab:gray")
     for i, r in v.iterrows():
         if not math.isnan(r.get("dump_bytes", math.nan)):
-            left.annotate(_size(r["dump_bytes"]), (i, 0), fontsize=7, ha="center", va="bottom")
+            left.annotate(human_bytes(r["dump_bytes"]), (i, 0), fontsize=7, ha="center", va="bottom")
     left.axhline(0, color="k", lw=0.6)
     left.set_ylabel("wall-time cost vs the baseline (%)")
     width = 0.8 / len(QUANTITIES)

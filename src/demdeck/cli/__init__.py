@@ -13,8 +13,8 @@ from demdeck import __version__
 from demdeck.errors import DemError
 
 
-def _scene_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", type=Path, help="scene file (TOML)")
+def _scene_args(p: argparse.ArgumentParser, optional: bool = False) -> None:
+    p.add_argument("scene", type=Path, help="scene file (TOML)", nargs="?" if optional else None)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene value by its dotted path; VALUE is read as TOML (repeatable)")
     p.add_argument("--max-output", dest="max_output", type=_byte_count, default=None, metavar="BYTES",
@@ -111,7 +111,9 @@ def cmd_estimate(args) -> int:
             ("particles inserted", f"{ins.predicted} predicted" + (
                 f" ({ins.ratio:.3g} of the request, median of {ins.records} measured insertions at this "
                 f"volume fraction)" if ins.records else " (no measured insertion at this volume fraction yet)")),
-            ("steps", f"{est.steps} ({', '.join(f'{k} {v}' for k, v in est.stage_steps)})"),
+            ("steps", f"{est.steps} predicted ({', '.join(f'{k} {v}' for k, v in est.stage_steps)}"
+                      + (f"; growth {est.start_steps} first" if est.start_steps else "") + ")"
+                      + (f", at most {est.cap_steps} (stage caps)" if est.cap_steps != est.steps else "")),
             ("phases", f"{est.loose_steps} loose (before the pack jams), {est.loaded_steps} loaded"),
             ("stage targets", "; ".join(
                 f"{t['stage']} " + ("none (servo holds still)" if t["target_stress_pa"] is None else
@@ -158,16 +160,32 @@ def cmd_run(args) -> int:
 
     if args.np < 1:
         raise DemError(f"--np must be at least 1 (got {args.np})")
-    prepared = _prepare(args)
     from demdeck.analysis.response import finish_run
     from demdeck.tables import render_markdown, stress_table, write_tables
 
-    out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
-    est = prepared.estimate
-    if not args.quiet:
-        print(f"running {prepared.scene.name} ({prepared.scene_id}) on {prepared.engine}, {args.np} rank(s): "
-              f"~{est.particles} particles, {est.steps} steps, dt {est.dt_s:.3g} s", file=sys.stderr)
-    result = runner_for(prepared.engine).run(out, prepared, np=args.np, timeout_s=args.timeout)
+    if args.resume is not None:
+        if args.scene is not None or (args.out is not None and Path(args.out) != Path(args.resume)):
+            raise DemError("--resume RUN_DIR takes no scene file and no other --out: the run directory has both")
+        from demdeck.run.resume import prepare_resume, prepared_of
+
+        out = Path(args.resume)
+        prepared = prepared_of(out)
+        resume = prepare_resume(out)
+        if not args.quiet:
+            print(f"resuming {prepared.scene.name} ({prepared.scene_id}) from the checkpoint at step "
+                  f"{resume['step']} ({resume['checkpoint']}), stage {resume['stage']}", file=sys.stderr)
+        result = runner_for(prepared.engine).run(out, prepared, np=args.np, timeout_s=args.timeout,
+                                                 resume=resume)
+    else:
+        if args.scene is None or args.out is None:
+            raise DemError("demdeck run needs a scene file and --out RUN_DIR (or --resume RUN_DIR)")
+        prepared = _prepare(args)
+        out = write_run_dir(prepared, args.out, overwrite=args.overwrite)
+        est = prepared.estimate
+        if not args.quiet:
+            print(f"running {prepared.scene.name} ({prepared.scene_id}) on {prepared.engine}, {args.np} rank(s): "
+                  f"~{est.particles} particles, {est.steps} steps, dt {est.dt_s:.3g} s", file=sys.stderr)
+        result = runner_for(prepared.engine).run(out, prepared, np=args.np, timeout_s=args.timeout)
     notes: list[str] = []
     try:
         table = stress_table(out)
@@ -314,14 +332,17 @@ def build_parser() -> argparse.ArgumentParser:
     for name, func, helptext in (("render", cmd_render, "write the deck and meshes into --out"),
                                  ("run", cmd_run, "render, run the engine, and write the stress table")):
         p = sub.add_parser(name, help=helptext)
-        _scene_args(p)
+        _scene_args(p, optional=name == "run")
         p.add_argument("--engine", default="liggghts")
-        p.add_argument("--out", type=Path, required=True, help="run directory")
+        p.add_argument("--out", type=Path, required=name != "run", help="run directory")
         p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
         if name == "run":
             p.add_argument("--np", type=int, default=1, help="MPI ranks")
             p.add_argument("--timeout", type=float, default=None, help="stop the engine after this many seconds")
             p.add_argument("--quiet", action="store_true", help="print nothing but errors and warnings")
+            p.add_argument("--resume", type=Path, default=None, metavar="RUN_DIR",
+                           help="continue a killed or preempted run from its last complete checkpoint "
+                                "(outputs.restart_every_steps); no scene file then")
             p.add_argument("--table", action="store_true",
                            help="also print the whole stress table (every output step and wall)")
         p.set_defaults(func=func)

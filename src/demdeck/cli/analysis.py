@@ -23,7 +23,7 @@ from demdeck.analysis.tradeoff import (
     run,
     run_features,
 )
-from demdeck.cost import _size
+from demdeck.fsutil import human_bytes
 from demdeck.errors import DemError
 
 
@@ -82,7 +82,7 @@ def _cmd_features(args, out: Path) -> int:
     for _, r in df[(df["variant"] != BASELINE) & (df["pairs"] > 0)].iterrows():
         change = max(abs(r[f"change_{q}"]) for q in QUANTITIES)
         print(f"{r['variant']}: {100 * (r['cost_ratio'] - 1):+.1f} % wall time (median of {int(r['pairs'])} "
-              f"paired ratio(s), {r['ratio_min']:.3g}-{r['ratio_max']:.3g}), {_size(r['dump_bytes'])} "
+              f"paired ratio(s), {r['ratio_min']:.3g}-{r['ratio_max']:.3g}), {human_bytes(r['dump_bytes'])} "
               f"under post/, largest change {100 * change:.3g} %")
     return 0 if (df["status"] == "completed").all() else 1
 

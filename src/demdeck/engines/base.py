@@ -82,10 +82,11 @@ def scene_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:
 
 
 def stage_dumps(windows: list[dict], contact_columns: list[str]) -> tuple[dict[str, dict], list[dict]]:
-    """What both decks dump at the last step of each loading stage (a stage with a closure stress):
-    ({stage name: template context}, manifest `stage_dumps` entries). The dumps are written every
-    `last_step` steps while the stage runs, so only at its last step; a stage that starts at step 0 (where
-    a dump would also write) runs its first steps before the dumps are defined."""
+    """What both decks dump at the end of each loading stage (a stage with a closure stress):
+    ({stage name: template context}, manifest `stage_dumps` entries). The decks write them with
+    `write_dump` where the stage really ends (a settling stage ends before its cap); the manifest's `step`
+    is the planned end (the cap), the log's `demdeck stage NAME ends at step N` the real one
+    (tables.stage_ends)."""
     from demdeck.engines.deck import Word
 
     ctx, manifest = {}, []
@@ -94,10 +95,33 @@ def stage_dumps(windows: list[dict], contact_columns: list[str]) -> tuple[dict[s
             continue
         name = w["name"]
         particles, contacts = f"post/stage_{name}_particles.txt", f"post/stage_{name}_contacts.txt"
-        pre = w["steps"] - 1 if w["first_step"] == 0 else 0
-        ctx[name] = dict(step=w["last_step"], pre_steps=pre, last_steps=w["steps"] - pre,
-                         pid=Word(f"sp_{name}"), cid=Word(f"sc_{name}"),
-                         particles=Word(particles), contacts=Word(contacts))
+        ctx[name] = dict(step=w["last_step"], particles=Word(particles), contacts=Word(contacts))
         manifest.append(dict(stage=name, step=w["last_step"], particles=particles, contacts=contacts,
                              contact_columns=contact_columns))
     return ctx, manifest
+
+
+def settle_context(w: dict, column: int, target_force: float) -> dict | None:
+    """The settle loop of a stage window (physics.stage_windows `settle`) for the stage templates: the
+    averages file's column (1-based, `f_wf[column]`) of the servo force along its axis, and the value it
+    reads at the target (the grains push back: minus the servo's signed target force)."""
+    st = w.get("settle")
+    if st is None:
+        return None
+    return dict(every=st["every"], chunks=st["chunks"], tolerance=st["tolerance"],
+                plateau_steps=st["plateau_steps"], loop_steps=w["steps"] - st["plateau_steps"],
+                column=column, force=-target_force)
+
+
+def stage_manifest(windows: list[dict]) -> list[dict]:
+    """The manifest's stages: planned windows (caps for settling stages) and how each one ends."""
+    out = []
+    for w in windows:
+        d = {k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")}
+        if w.get("settle") is not None:
+            d["until"] = "settled"
+            d["plateau_steps"] = w["settle"]["plateau_steps"]
+            d["settle_window_steps"] = w["settle"]["window_steps"]
+            d["settle_tolerance"] = w["settle"]["tolerance"]
+        out.append(d)
+    return out

@@ -19,8 +19,9 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError, mod
 from demdeck.errors import ParseError
 
 MANIFEST = "outputs.json"
-#: 1: the unversioned outputs.json of demdeck 0.1 (same fields); 2: versioned
-VERSION = 2
+#: 1: the unversioned outputs.json of demdeck 0.1 (same fields); 2: versioned; 3: settling stages (their
+#: windows are caps; `until`, `plateau_steps` per stage) and `growth_end_step`
+VERSION = 3
 
 
 def _positive(v: float) -> float:
@@ -106,6 +107,15 @@ class StageDump(_Part):
     contact_columns: list[str] = []
 
 
+class Checkpoints(_Part):
+    """The deck's checkpoints (`restart every files[0] files[1]`: written in turn) and the deck that
+    continues the run from one of them (run/resume.py)."""
+
+    every: int
+    files: list[str]
+    resume_deck: str | None = None
+
+
 class Manifest(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -126,6 +136,10 @@ class Manifest(BaseModel):
     stage_dumps: list[StageDump] = []
     #: periodic axes of the deck's box (`boundary p p f`); empty = bounded
     periodic: list[str] = []
+    #: method "grow": the step at which growth and relaxation end (the first stage starts there)
+    growth_end_step: int | None = None
+    #: checkpoints for `demdeck run --resume` (absent: the deck writes none)
+    checkpoints: Checkpoints | None = None
 
     @model_validator(mode="after")
     def _checks(self):

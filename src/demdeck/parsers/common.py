@@ -134,3 +134,14 @@ def nul_line(text: str) -> int | None:
 
 
 # submodules (after the helpers above, which they import)
+
+
+def text_dump_lines(path: Path) -> list[str]:
+    """The lines of a text dump (`dump custom`, `dump local`); ParseError if missing or not UTF-8."""
+    try:
+        lines = path.read_bytes().decode("utf-8", errors="strict").splitlines()
+    except FileNotFoundError:
+        raise ParseError(path, "does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise ParseError(path, f"is not a text dump ({exc.reason})") from None
+    return lines

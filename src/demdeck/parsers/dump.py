@@ -17,16 +17,12 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
+from .common import text_dump_lines
 
 
 def read_dump(path: str | Path, allow_partial_tail: bool = True) -> pd.DataFrame:
     path = Path(path)
-    try:
-        lines = path.read_bytes().decode("utf-8", errors="strict").splitlines()
-    except FileNotFoundError:
-        raise ParseError(path, "does not exist") from None
-    except UnicodeDecodeError as exc:
-        raise ParseError(path, f"is not a text dump ({exc.reason})") from None
+    lines = text_dump_lines(path)
     if not lines:
         raise ParseError(path, "is empty")
     blocks, columns, i, n_lines = [], None, 0, len(lines)

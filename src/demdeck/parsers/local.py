@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParseError
+from .common import text_dump_lines
 
 __all__ = ["read_local_dump", "local_snapshots"]
 
@@ -24,12 +25,7 @@ __all__ = ["read_local_dump", "local_snapshots"]
 def local_snapshots(path: str | os.PathLike) -> list[tuple[int, int, list[str], int]]:
     """(step, entry count, columns, 0-based line of the first row) of every snapshot in the file."""
     path = Path(path)
-    try:
-        lines = path.read_bytes().decode("utf-8", errors="strict").splitlines()
-    except FileNotFoundError:
-        raise ParseError(path, "does not exist") from None
-    except UnicodeDecodeError as exc:
-        raise ParseError(path, f"is not a text dump ({exc.reason})") from None
+    lines = text_dump_lines(path)
     return _index(path, lines)
 
 
@@ -67,12 +63,7 @@ def _index(path: Path, lines: list[str]) -> list[tuple[int, int, list[str], int]
 def read_local_dump(path: str | os.PathLike, step: int | None = None) -> pd.DataFrame:
     """One snapshot of a `dump local` file: the last one, or the one at `step` (ParseError if absent)."""
     path = Path(path)
-    try:
-        lines = path.read_bytes().decode("utf-8", errors="strict").splitlines()
-    except FileNotFoundError:
-        raise ParseError(path, "does not exist") from None
-    except UnicodeDecodeError as exc:
-        raise ParseError(path, f"is not a text dump ({exc.reason})") from None
+    lines = text_dump_lines(path)
     snaps = _index(path, lines)
     if step is None:
         snap = snaps[-1]

@@ -111,7 +111,7 @@ def finish(res: RunResult, run_dir: Path, manifest: Manifest, wall: float) -> Ru
     if res.status != "completed":
         res.salvaged = salvage(run_dir, manifest)  # a cut last row or dump is set aside, the rest is kept
     res.write(run_dir)
-    if res.status == "completed":
+    if res.status == "completed" and not (run_dir / "resume.json").exists():  # a resumed run's part is no cost sample
         record_cost(res, run_dir, manifest, wall)
     if res.status == "interrupted":
         raise KeyboardInterrupt
@@ -159,7 +159,9 @@ def stream(cmd: list[str], run_dir: Path, prog: _Progress, timeout_s: float | No
     t0 = time.monotonic()
     status, reason, atoms, write_error = "completed", None, 0, None
     reserve = _reserve_space(run_dir)
-    screen = open(run_dir / SCREEN, "wb")
+    # unbuffered: what the engine printed is on disk even when demdeck is killed (a SIGKILLed worker);
+    # run/resume.py reads its thermo rows to know which checkpoint was written whole
+    screen = open(run_dir / SCREEN, "wb", buffering=0)
     try:
         proc = subprocess.Popen(cmd, cwd=run_dir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True, env=env)

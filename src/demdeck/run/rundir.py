@@ -112,7 +112,10 @@ def record_tables(run_dir: Path, table=None, error: str | None = None) -> dict:
         manifest = load_manifest(run_dir)
     except (OSError, ValueError, ParseError):
         return {}
-    every, total = manifest.output_every, manifest.total_steps
+    from demdeck.tables import final_step
+
+    every = manifest.output_every
+    total = final_step(run_dir, manifest.total_steps, manifest.stages[-1].name if manifest.stages else None)
     expected = total // every * every if every else total
     rows = 0 if table is None else len(table)
     last = None if table is None or not rows else int(table["step"].max())

@@ -75,6 +75,7 @@ class RunState:
     last_step: int | None = None  # the last step written (averages file, or the table's)
     total_steps: int | None = None
     pid: int | None = None        # running: the engine's pid
+    resume_step: int | None = None  # stopped: the step of the checkpoint it resumes from (run/resume.py)
 
     @property
     def complete(self) -> bool:
@@ -91,7 +92,25 @@ def is_run_dir(path: Path) -> bool:
 
 def run_state(run_dir: str | os.PathLike, last_step: int | None = None) -> RunState:
     """State of a demdeck run directory; `last_step` (e.g. a table's) is used where the averages file
-    says nothing."""
+    says nothing. A run that stopped with a complete checkpoint says from which step it resumes."""
+    state = _run_state(run_dir, last_step)
+    stopped = state.state in ("interrupted", "timeout") or (state.state == "failed"
+                                                             and "killed by SIG" in (state.reason or ""))
+    if stopped:  # killed, preempted, timed out; a run that failed on its own would fail again
+        from demdeck.run.resume import resumable
+
+        ck = resumable(Path(run_dir))
+        if ck is not None:  # stopped by a kill, a preemption, a timeout or a failure: say where it goes on
+            of = (f"step {state.last_step if state.last_step is not None else '?'} of "
+                  f"{state.total_steps if state.total_steps is not None else '?'}")
+            why = f" ({state.reason})" if state.reason and state.state != "interrupted" else ""
+            state.detail = (f"interrupted at {of}; resumable from the checkpoint at step {ck.step} "
+                            f"(`demdeck run --resume {run_dir}`){why}")
+            state.resume_step = ck.step
+    return state
+
+
+def _run_state(run_dir: str | os.PathLike, last_step: int | None = None) -> RunState:
     from demdeck.sweep.progress import current_step
 
     run_dir = Path(run_dir)
@@ -114,6 +133,8 @@ def run_state(run_dir: str | os.PathLike, last_step: int | None = None) -> RunSt
             step = max(step or 0, done) if status != "completed" else done
             of = f"step {step} of {total if total is not None else '?'}"
         if status == "completed":
+            if isinstance(done, int) and total is not None and done < total:
+                of = f"step {done}: its stages settled before their caps of {total} steps in all"
             return RunState("completed", f"completed ({of}, {result.get('wall_s', 0):.1f} s)", None, step, total)
         words = {"timeout": "timed out", "interrupted": "interrupted"}.get(status, status)
         return RunState(status, f"{words} at {of}" + (f": {reason}" if reason else ""), reason, step, total)
@@ -125,6 +146,13 @@ def run_state(run_dir: str | os.PathLike, last_step: int | None = None) -> RunSt
     started = record is not None or (run_dir / "screen.txt").exists() or step is not None
     if not started:
         return RunState("not_run", "rendered, never run (no screen.txt, no result.json)", None, None, total)
-    return RunState("interrupted", f"interrupted at {of}: killed before it finished (no result.json"
-                                   + (", and its processes are gone)" if record else ")"),
+    return RunState("interrupted", f"interrupted at {of}" + ("" if _resumable(run_dir) else
+                                   ": killed before it finished (no result.json"
+                                   + (", and its processes are gone)" if record else ")")),
                     "killed before it finished", step, total)
+
+
+def _resumable(run_dir: Path) -> bool:
+    from demdeck.run.resume import resumable
+
+    return resumable(run_dir) is not None

@@ -100,6 +100,11 @@ class MaterialSpec(Model):
     #: rigid plane (Y* = E/(1-nu^2) to 1e-6). Not in the scene id while absent.
     wall_youngs_modulus_pa: Annotated[float | None, _bounded(1e5, 1e20, "Pa"),
                                       Field(exclude_if=lambda v: v is None)] = None
+    #: grain density is multiplied by this factor (1 = real density), a speed knob of quasi-static runs:
+    #: the Rayleigh time and the time step grow as sqrt(density_scaling); inertia grows with it, so the
+    #: inertial number I = strain rate x d x sqrt(rho_scaled / P) must stay quasi-static (physics
+    #: INERTIAL_NUMBER_LIMIT). Not in the scene id while 1.
+    density_scaling: Annotated[float, _bounded(1.0, 1e6, ""), Field(exclude_if=lambda v: v == 1.0)] = 1.0
 
 
 class ParticlesSpec(Model):
@@ -250,6 +255,18 @@ class InsertionSpec(Model):
 
     volume_fraction: Annotated[float, _bounded(0.0, 0.5, "", lo_open=True)] | None = None
     count: Annotated[int, _int_bounded(1, 10**10)] | None = None
+    #: "random": grains inserted at their diameters at `volume_fraction`; "grow": inserted shrunk at
+    #: `volume_fraction`, then grown to their diameters (LIGGGHTS' packing tutorial: `fix adapt ... atom
+    #: diameter`) until the grains fill `grow_to_fraction` of the insertion box, below jamming, then
+    #: relaxed: a dense start without the platen's long approach through loose grains.
+    method: Annotated[Literal["random", "grow"], Field(exclude_if=lambda v: v == "random")] = "random"
+    #: solid fraction of the insertion box after growth (method "grow"; physics.stability_problems
+    #: refuses a target at or above jamming, physics.GROW_MAX_FRACTION)
+    grow_to_fraction: Annotated[float | None, _bounded(0.0, 0.7, "", lo_open=True),
+                                Field(exclude_if=lambda v: v is None)] = None
+    #: steps of the growth and of the relaxation after it (absent: physics.grow_steps' defaults)
+    grow_steps: Annotated[int | None, _int_bounded(1, 10**9), Field(exclude_if=lambda v: v is None)] = None
+    relax_steps: Annotated[int | None, _int_bounded(0, 10**9), Field(exclude_if=lambda v: v is None)] = None
     particles: list[PlacedParticle] | None = None
     seed: Seed = 32452867
     #: insertion box; absent = the space between the walls
@@ -265,6 +282,18 @@ class InsertionSpec(Model):
             raise ValueError("insertion needs both lo_m and hi_m, or neither")
         if self.particles is not None and not 1 <= len(self.particles) <= 10**6:
             raise ValueError("insertion.particles must list 1 to 1000000 particles")
+        if self.method == "grow":
+            if self.volume_fraction is None:
+                raise ValueError("insertion.method = \"grow\" needs volume_fraction (the fraction inserted "
+                                 "before growth) and grow_to_fraction (after it)")
+            if self.grow_to_fraction is None:
+                raise ValueError("insertion.method = \"grow\" needs grow_to_fraction, the solid fraction "
+                                 "after growth (above volume_fraction, below jamming)")
+            if not self.grow_to_fraction > self.volume_fraction:
+                raise ValueError(f"insertion.grow_to_fraction ({self.grow_to_fraction:g}) must be above "
+                                 f"volume_fraction ({self.volume_fraction:g}): the grains grow")
+        elif any(v is not None for v in (self.grow_to_fraction, self.grow_steps, self.relax_steps)):
+            raise ValueError("insertion.grow_to_fraction, grow_steps and relax_steps need method = \"grow\"")
         return self
 
     @property
@@ -274,16 +303,32 @@ class InsertionSpec(Model):
 
 class StageSpec(Model):
     name: Name
+    #: the stage's length: its fixed length (until = "duration"), or its cap (until = "settled")
     steps: Steps | None = None
     duration_s: Annotated[float, _bounded(0.0, 1e4, "s", lo_open=True)] | None = None
+    #: the cap of a settling stage, as a duration (the same as duration_s; reads better for "settled")
+    max_duration_s: Annotated[float | None, _bounded(0.0, 1e4, "s", lo_open=True),
+                              Field(exclude_if=lambda v: v is None)] = None
+    #: "settled": a stage with a closure stress ends once the servo's every-step averaged stress has
+    #: stayed within settle_tolerance of its target over settle_window_steps, then holds plateau_steps
+    #: (the stage's steps / duration_s / max_duration_s is its cap; a stage that reaches it is unsettled).
+    #: "duration": the stage runs its steps / duration_s. Stages without a closure stress always run
+    #: their length.
+    until: Literal["settled", "duration"] = "settled"
+    #: relative: |mean stress / target - 1| of each output interval of the settle window
+    settle_tolerance: Annotated[float, _bounded(0.0, 0.5, "", lo_open=True)] = 0.005
+    #: absent: physics.settle_window_steps (a few pressure-wave transits of the pack, in output intervals)
+    settle_window_steps: Annotated[int | None, _int_bounded(1, 10**9), Field(exclude_if=lambda v: v is None)] = None
+    #: the held window after settling, the plateau; absent: physics.plateau_steps
+    plateau_steps: Annotated[int | None, _int_bounded(1, 10**9), Field(exclude_if=lambda v: v is None)] = None
     #: target closure stress on the servo plate during this stage (Pa); absent = servo holds still
     closure_stress_pa: Stress | None = None
     closure_stress_psi: StressPsi | None = None
 
     @model_validator(mode="after")
     def _one(self):
-        if (self.steps is None) == (self.duration_s is None):
-            raise ValueError(f"stage '{self.name}' needs exactly one of steps or duration_s")
+        if sum(v is not None for v in (self.steps, self.duration_s, self.max_duration_s)) != 1:
+            raise ValueError(f"stage '{self.name}' needs exactly one of steps, duration_s or max_duration_s")
         if self.closure_stress_pa is not None and self.closure_stress_psi is not None:
             raise ValueError(f"stage '{self.name}' takes closure_stress_pa or closure_stress_psi, not both")
         return self
@@ -293,6 +338,20 @@ class StageSpec(Model):
         if self.closure_stress_psi is not None:
             return self.closure_stress_psi * PSI_PA
         return self.closure_stress_pa
+
+    @property
+    def settles(self) -> bool:
+        """The stage ends when the servo has settled (until = "settled" and a closure stress)."""
+        return self.until == "settled" and self.target_stress_pa is not None
+
+    @property
+    def length_s(self) -> float | None:
+        """duration_s or max_duration_s (None: the length is in steps)."""
+        return self.duration_s if self.duration_s is not None else self.max_duration_s
+
+
+#: see OutputsSpec.restart_every_steps
+DEFAULT_RESTART_EVERY_STEPS = 5000
 
 
 class OutputsSpec(Model):
@@ -310,6 +369,14 @@ class OutputsSpec(Model):
     #: refuse to run a scene whose dumps are estimated (demdeck.cost) above this many bytes; 0 = no
     #: limit. Not part of the scene id (it changes no physics).
     max_output_bytes: Annotated[int, _int_bounded(0, 10**15, " bytes")] = 2_000_000_000
+    #: a checkpoint (LIGGGHTS/LAMMPS `restart N a b`: two files written in turn, so a kill while one is
+    #: written leaves the other whole) every this many steps, rounded up to a multiple of every_steps;
+    #: `demdeck run --resume RUN_DIR` continues from the latest complete one. 0 = never. Default 5000:
+    #: measured on the proppant scene (1150 grains, LIGGGHTS 3.8, 1 core) one checkpoint costs 6.7 ms
+    #: (0.61 MB) = 21 steps, so 0.4 % of the run; at the cost model's ~1400 loaded steps/s 5000 steps
+    #: are 3.5 s of work, and stay under 10 minutes up to ~200k grains. Not in the scene id (it changes
+    #: no physics of a run that is not interrupted).
+    restart_every_steps: Annotated[int, _int_bounded(0, 10**9)] = DEFAULT_RESTART_EVERY_STEPS
 
 
 #: 2 lb/ft^2 in kg/m^2 (0.45359237 kg/lb, 0.09290304 m^2/ft^2): the areal proppant concentration at
@@ -328,7 +395,7 @@ class ResponseSpec(Model):
 
 
 #: policy fields that change no physics, so not the scene id either
-NOT_IN_ID = {"allow_external_files": True, "allow_long_run": True, "outputs": {"max_output_bytes": True}}
+NOT_IN_ID = {"allow_external_files": True, "allow_long_run": True, "outputs": {"max_output_bytes": True, "restart_every_steps": True}}
 
 
 class Scene(Model):

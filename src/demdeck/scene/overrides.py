@@ -20,7 +20,7 @@ from demdeck.scene.model import NAME_RE
 EXCLUSIVE: dict[tuple[str, ...], tuple[frozenset[str], ...]] = {
     ("timestep",): (frozenset({"rayleigh_fraction", "dt_s"}),),
     ("insertion",): (frozenset({"volume_fraction", "count", "particles", "positions_file"}),),
-    ("stages", "[]"): (frozenset({"steps", "duration_s"}), frozenset({"closure_stress_pa", "closure_stress_psi"})),
+    ("stages", "[]"): (frozenset({"steps", "duration_s", "max_duration_s"}), frozenset({"closure_stress_pa", "closure_stress_psi"})),
 }
 
 _PART = re.compile(r"([A-Za-z][A-Za-z0-9_]*)((?:\[[A-Za-z0-9_]+\])*)\Z")

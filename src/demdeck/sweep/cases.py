@@ -63,11 +63,22 @@ def _run_case(study_dir: Path, spec: dict, case_dir: Path, np: int, timeout_s: f
     if prepared.scene_id != spec["scene_id"]:
         raise StudyError(f"case {spec['case_id']}: the scene now hashes to {prepared.scene_id} (a mesh file or "
                          f"demdeck changed since the sweep was expanded); re-run the sweep")
-    write_run_dir(prepared, case_dir, overwrite=True)
-    result = runner_for(spec["engine"]).run(case_dir, prepared, np=np, timeout_s=timeout_s, progress=False)
+    from demdeck.run.resume import prepare_resume, resumable_case
+
+    resume = None
+    if resumable_case(case_dir, prepared.scene_id):  # interrupted (killed, preempted, requeued) with a checkpoint
+        try:
+            resume = prepare_resume(case_dir)
+        except DemError:
+            resume = None
+    if resume is None:
+        write_run_dir(prepared, case_dir, overwrite=True)
+    result = runner_for(spec["engine"]).run(case_dir, prepared, np=np, timeout_s=timeout_s, progress=False,
+                                            **({"resume": resume} if resume is not None else {}))
     out = {"status": result.status, "wall_s": result.wall_s, "steps_completed": result.steps_completed,
            "total_steps": result.total_steps, "particles": result.particles,
-           "engine_version": result.engine_version, "tables": False}
+           "engine_version": result.engine_version, "tables": False,
+           **({"resumed_from_step": resume["step"]} if resume is not None else {})}
     try:
         table = stress_table(case_dir)
         write_tables(case_dir, table)

@@ -71,7 +71,10 @@ class SlurmExecutor:
         array = f"0-{n - 1}" + (f"%{self.jobs}" if self.jobs else "")
         cmd = [_which("sbatch"), "--parsable", f"--job-name=demdeck-{study_name}", f"--array={array}",
                f"--nodes={self.nodes}", f"--ntasks-per-node={self.np}", f"--ntasks={self.ranks}",
-               "--cpus-per-task=1", f"--output={sub_dir}/task-%a.out",
+               "--cpus-per-task=1", f"--output={sub_dir}/task-%a.out", "--open-mode=append",
+               # a preempted or failed-node task is requeued; its case then resumes from its checkpoint
+               # (sweep/cases.py), and its output file keeps the first attempt's lines
+               "--requeue",
                f"--chdir={sub_dir.parent.parent}"]
         if self.partition:
             cmd.append(f"--partition={self.partition}")

@@ -28,7 +28,7 @@ import numpy as np
 import trimesh
 
 from demdeck import __version__, physics
-from demdeck.engines.base import scene_capabilities, stage_dumps
+from demdeck.engines.base import scene_capabilities, settle_context, stage_dumps, stage_manifest
 from demdeck.engines.deck import Deck, Section, Word, Words, environment, num, render
 from demdeck.engines.manifest import VERSION, Manifest
 from demdeck.errors import UnsupportedFeature
@@ -257,7 +257,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
         files[data] = _data_file(scene, rows, grain.density_kg_m3, velocities=True)
         sections.append(render(env, "placed.j2", count=len(rows), file=data))
     else:
-        grains, requested = random_positions(scene)
+        grains, requested = random_positions(_inserted_scene(scene))
         rows = [(g[0], g[1:], None, None) for g in grains]
         files[data] = _data_file(scene, rows, grain.density_kg_m3, velocities=False)
         sections.append(render(env, "insertion.j2", count=len(rows), requested=requested, file=data,
@@ -298,20 +298,32 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                                displacement=Word(f"servo_{servo_mesh.name}_disp"),
                                stopped=Section(_servo_stage(env, servo_ctx, None)), **servo_ctx))
 
+    growth_end = None
+    if scene.insertion.method == "grow":
+        from demdeck.engines.liggghts.backend import growth_plan
+
+        plan = growth_plan(scene, dt)
+        sections.append(render(env, "grow.j2", factor=plan["factor"], chunks=plan["chunks"],
+                               chunk_factor=plan["factor"] ** (1.0 / plan["chunks"]), every=plan["every"],
+                               steps=plan["steps"], fraction=scene.insertion.grow_to_fraction, runs=plan["runs"],
+                               relax=plan["relax"]))
+        growth_end = physics.start_steps(scene, dt)
+    force_column = (names.index(f"{servo_mesh.name}.f{servo_mesh.axis}") + 1) if servo_mesh is not None else None
     for w in windows:
         target = (physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"])
                   if servo_mesh is not None else None)
         law = None if servo_ctx is None else Section(_servo_stage(env, servo_ctx, target))
+        settle = settle_context(w, force_column, target) if target is not None else None
         sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target, servo=law,
-                               dump=stage_ctx.get(w["name"])))
-    stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
+                               dump=stage_ctx.get(w["name"]), settle=settle))
+    stages_out = stage_manifest(windows)
     step = windows[-1]["last_step"]
 
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
     text = render(env, "skeleton.j2", version=Word(__version__), scene_name=Word(scene.name),
                   scene_id=Word(scene_id), domain=[v for pair_ in zip(lo, hi) for v in pair_],
                   boundary=[Word("p" if a in scene.domain.periodic else "m") for a in AXES],
-                  n_types=1, skin=physics.neighbor_skin(scene),
+                  n_types=1, skin=physics.neighbor_skin(scene), dynamic=scene.insertion.method == "grow",
                   sections=[Section(s) for s in sections])
     walls_manifest = [dict(name=m.name, kind="servo" if m is servo_mesh else "mesh", area_m2=m.area_m2,
                            inward_normal=list(m.inward_normal), vtk_pattern=None, stl_pattern=None)
@@ -319,12 +331,25 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     manifest = dict(version=VERSION, engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step,
                     walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
-                    stages=stage_manifest, particle_dumps=particle_dumps, not_written=skipped,
-                    stage_dumps=stage_dump_manifest, periodic=list(scene.domain.periodic))
+                    stages=stages_out, particle_dumps=particle_dumps, not_written=skipped,
+                    stage_dumps=stage_dump_manifest, periodic=list(scene.domain.periodic),
+                    growth_end_step=growth_end)
     if out.particles_text_every_steps:
         manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text, **files}
     return Deck(engine=ENGINE, main="in.deck", files=files, manifest=Manifest.model_validate(manifest))
+
+
+def _inserted_scene(scene: Scene) -> Scene:
+    """The scene random insertion places: for method "grow" its grains shrunk by the growth factor at
+    volume_fraction (the same count as grow_to_fraction at full size); otherwise the scene itself."""
+    if scene.insertion.method != "grow":
+        return scene
+    g = physics.grow_factor(scene)
+    particles = scene.particles.model_copy(update={"diameters_m": [d / g for d in scene.particles.diameters_m]})
+    insertion = scene.insertion.model_copy(update={"method": "random", "grow_to_fraction": None,
+                                                   "grow_steps": None, "relax_steps": None})
+    return scene.model_copy(update={"particles": particles, "insertion": insertion})
 
 
 def _data_file(scene: Scene, rows: list[tuple], density: float, velocities: bool) -> str:

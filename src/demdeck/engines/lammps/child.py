@@ -52,6 +52,33 @@ def clean_error(message: str) -> str:
     return _SOURCE.sub("", first)
 
 
+_LAST = re.compile(r"^Last (?:input line|command):\s*(.*?)\s*$", re.M)
+
+
+def failing_command(text: str, message) -> tuple[int | None, str | None]:
+    """(line number, command) of the deck command an engine error names: LAMMPS ends its error text with
+    `Last input line: CMD` (or `Last command:`); the line is the first deck command that reads the same,
+    after variable substitution as far as the text allows (the command itself when no line matches)."""
+    m = _LAST.search(str(message))
+    commands = list(deck_commands(text))
+    if m is None:   # an error on one rank names no line: the last deck command the log echoed
+        try:
+            echoed = [" ".join(ln.split()) for ln in Path(LOG).read_text(errors="replace").splitlines()]
+        except OSError:
+            return None, None
+        known = {" ".join(c.split()): (n, c) for n, c in commands}
+        return next((known[e] for e in reversed(echoed) if e in known), (None, None))
+    cmd = " ".join(m.group(1).split())
+    for lineno, c in commands:
+        if " ".join(c.split()) == cmd:
+            return lineno, c
+    head = cmd.split()[:2]   # substituted: match the command word and its first argument
+    for lineno, c in commands:
+        if c.split()[:2] == head:
+            return lineno, c
+    return None, cmd
+
+
 def _write_status(run_dir: Path, data: dict) -> None:
     tmp = run_dir / f".{STATUS}.tmp"
     tmp.write_text(json.dumps(data, indent=2) + "\n")
@@ -89,16 +116,18 @@ def main(argv: list[str] | None = None) -> int:
     status["version"] = f"{lmp.version()} (wheel {wheel})" if wheel else str(lmp.version())
     abort = getattr(load(), "MPIAbortException", ())
     rc = 0
+    text = ""
     try:
+        # the engine reads the deck itself, so its label / jump / if loops (settling stages) run as written
         text = (run_dir / args.deck).read_text()
-        for lineno, command in deck_commands(text):
-            status["line"], status["command"] = lineno, command
-            lmp.command(command)
+        lmp.file(args.deck)
         status.update(status="completed", line=None, command=None)
     except abort as exc:  # an error on one rank only: the others cannot be reached, stop them all
+        status["line"], status["command"] = failing_command(text, exc)
         status["reason"] = f"{clean_error(exc)} (in {args.deck} line {status['line']}: {status['command']})"
         rc = 3
     except Exception as exc:  # noqa: BLE001 - LAMMPS raises plain Exception
+        status["line"], status["command"] = failing_command(text, exc)
         status["reason"] = f"{clean_error(exc)} (in {args.deck} line {status['line']}: {status['command']})"
         rc = 1
     try:

@@ -13,7 +13,6 @@ Importing this module loads nothing; `load()`, `new_lammps()` and `lammps_info()
 from __future__ import annotations
 
 import ctypes
-import importlib.metadata as md
 import sys
 from pathlib import Path
 
@@ -28,6 +27,8 @@ _loaded = None
 
 def libmpi_path() -> Path | None:
     """`libmpi.so.12` of the `mpich` wheel (the venv's lib/), or None when it is not installed."""
+    import importlib.metadata as md  # here: `import demdeck` stays light
+
     try:
         files = md.files("mpich") or []
     except md.PackageNotFoundError:
@@ -84,6 +85,8 @@ def new_lammps(cmdargs: list[str]):
 
 
 def wheel_version() -> str | None:
+    import importlib.metadata as md  # here: `import demdeck` stays light
+
     try:
         return md.version("lammps")
     except md.PackageNotFoundError:
@@ -95,6 +98,8 @@ def lammps_info() -> dict:
 
     Starts one LAMMPS instance in this process (screen and log off) to ask it.
     """
+    import importlib.metadata as md  # here: `import demdeck` stays light
+
     lmp = new_lammps(["-nocite", "-log", "none", "-screen", "none"])
     try:
         packages = list(lmp.installed_packages)

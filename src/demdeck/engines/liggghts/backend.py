@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 from demdeck import __version__, physics
-from demdeck.engines.base import scene_capabilities, stage_dumps
+from demdeck.engines.base import scene_capabilities, settle_context, stage_dumps, stage_manifest
 from demdeck.engines.deck import Deck, Section, Word, Words, environment, render
 from demdeck.engines.manifest import VERSION, Manifest
 from demdeck.errors import UnsupportedFeature
@@ -19,6 +19,8 @@ from demdeck.scene.model import AXES, Scene
 
 ENGINE = "liggghts"
 PARTICLE_TYPE, WALL_TYPE, PLANE_TYPE = 1, 2, 3
+#: the two checkpoint files a deck writes in turn (`restart N a b`)
+CHECKPOINT_FILES = ("post/checkpoint.a", "post/checkpoint.b")
 
 CAPABILITIES = frozenset({"hertz", "hooke", "history", "no_history", "rolling_friction", "cohesion",
                           "planes", "mesh_walls", "nonplanar_mesh", "servo", "vtk_dumps", "stl_dumps"})
@@ -121,6 +123,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
         sections.append(render(env, "meshes.j2", meshes=mesh_ctx, model=model, wall_type=WALL_TYPE))
 
     sections.append(_insertion(env, scene, part.density_kg_m3))
+    insertion_at = len(sections) - 1  # the resume deck has the grains already: only their integration
 
     out = scene.outputs
     columns, names = [], []
@@ -158,14 +161,30 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                            stage_dumps=bool(stage_ctx)))
     if out.particles_text_every_steps:
         sections.append(render(env, "trajectory.j2", every=out.particles_text_every_steps))
+    resume_setup = [Section("fix integrate all nve/sphere") if k == insertion_at else Section(t)
+                    for k, t in enumerate(sections)]
+    checkpoints = None
+    if out.restart_every_steps:
+        every = -(-out.restart_every_steps // out.every_steps) * out.every_steps  # thermo proves a write whole
+        checkpoints = dict(every=every, files=list(CHECKPOINT_FILES), resume_deck="in.resume")
+        sections.append(render(env, "restart.j2", every=every, files=[Word(f) for f in CHECKPOINT_FILES]))
 
     servo_id = Word(f"mesh_{servo.mesh}") if servo is not None else None
     servo_mesh = next((m for m in meshes if servo is not None and m.name == servo.mesh), None)
+    growth_end = None
+    if scene.insertion.method == "grow":
+        sections.append(_growth(env, scene, dt, servo_id))
+        growth_end = physics.start_steps(scene, dt)
+    force_column = (names.index(f"{servo_mesh.name}.f{servo_mesh.axis}") + 1) if servo_mesh else None
+    resume_stages = []
     for w in windows:
         target = physics.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
+        settle = settle_context(w, force_column, target) if target is not None else None
         sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target,
-                               servo=servo_id, dump=stage_ctx.get(w["name"])))
-    stage_manifest = [{k: w[k] for k in ("name", "first_step", "last_step", "target_stress_pa")} for w in windows]
+                               servo=servo_id, dump=stage_ctx.get(w["name"]), settle=settle))
+        resume_stages.append(dict(name=Word(w["name"]), fixed=settle is None, target=target,
+                                  dump=stage_ctx.get(w["name"]), full=Section(sections[-1])))
+    stages_out = stage_manifest(windows)
     step = windows[-1]["last_step"]
 
     lo, hi = scene.domain.lo_m, scene.domain.hi_m
@@ -176,11 +195,21 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                   n_types=nt, skin=physics.neighbor_skin(scene), sections=[Section(s) for s in sections])
     manifest = dict(version=VERSION, engine=ENGINE, dt_s=dt, output_every=out.every_steps, total_steps=step, walls=walls_manifest,
                     averages=dict(file="post/wall_forces.txt", columns=names) if columns else None,
-                    stages=stage_manifest, stage_dumps=stage_dump_manifest,
-                    periodic=list(scene.domain.periodic))
+                    stages=stages_out, stage_dumps=stage_dump_manifest,
+                    periodic=list(scene.domain.periodic), growth_end_step=growth_end)
     if out.particles_text_every_steps:
         manifest["trajectory"] = dict(file="post/trajectory.txt", every=out.particles_text_every_steps)
     files = {"in.deck": text}
+    if checkpoints is not None:
+        for k, st in enumerate(resume_stages):
+            st["next"] = Word(f"full_{resume_stages[k + 1]['name']}" if k + 1 < len(resume_stages) else "resume_end")
+        files["in.resume"] = render(
+            env, "resume.j2", version=Word(__version__), scene_name=Word(scene.name), scene_id=Word(scene_id),
+            hard_particles=max(part.youngs_modulus_pa, wall.youngs_modulus_pa) > HARD_PARTICLES_ABOVE_PA,
+            boundary=[Word("p" if a in scene.domain.periodic else "m") for a in AXES],
+            skin=physics.neighbor_skin(scene), sections=resume_setup, every=checkpoints["every"],
+            servo=servo_id, stages=resume_stages)
+        manifest["checkpoints"] = checkpoints
     files.update({f"meshes/{m.name}.stl": m.stl for m in meshes})
     return Deck(engine=ENGINE, main="in.deck", files=files, manifest=Manifest.model_validate(manifest))
 
@@ -192,7 +221,8 @@ def _insertion(env, scene: Scene, density: float) -> str:
                        spin=list(p.angular_velocity_rad_s)) for p in ins.particles]
         return render(env, "placed.j2", particles=placed, density=density)
     seeds = _primes_from(ins.seed, len(scene.particles.diameters_m) + 2)
-    templates = [dict(id=Word(f"pts{k + 1}"), seed=seeds[k + 2], radius=d / 2)
+    shrink = physics.grow_factor(scene)   # method "grow": inserted this many times smaller, grown in-deck
+    templates = [dict(id=Word(f"pts{k + 1}"), seed=seeds[k + 2], radius=d / 2 / shrink)
                  for k, d in enumerate(scene.particles.diameters_m)]
     weights = []
     for t, f in zip(templates, scene.particles.mass_fractions):
@@ -204,6 +234,33 @@ def _insertion(env, scene: Scene, density: float) -> str:
     return render(env, "insertion.j2", templates=templates, density=density, dist_seed=seeds[0],
                   ins_seed=seeds[1], weights=weights, box=box, amount_key=Word(amount_key), amount=amount)
 
+
+
+def growth_plan(scene: Scene, dt: float) -> dict:
+    """The growth of method "grow" as both decks run it: factor g, growth and relaxation steps, and the
+    runs it is split into so that no grain outgrows the neighbour skin within one run (each run grows the
+    largest diameter by at most half the skin)."""
+    g = physics.grow_factor(scene)
+    steps, relax = physics.grow_steps(scene, dt)
+    growth = max(scene.particles.diameters_m) * (1.0 - 1.0 / g)
+    chunks = max(1, math.ceil(growth / (0.5 * physics.neighbor_skin(scene))))
+    every = max(1, min(100, steps // (chunks * 10)))
+    per = max(every, (steps // chunks) // every * every)
+    runs = [per] * chunks
+    runs[-1] += steps - per * chunks
+    return dict(factor=g, steps=steps, relax=relax, chunks=chunks, every=every, runs=runs)
+
+
+def _growth(env, scene: Scene, dt: float, servo_id) -> str:
+    plan = growth_plan(scene, dt)
+    # one run: LIGGGHTS' fix adapt also applies at each run's set-up (to no grains yet in the first run:
+    # they are inserted at its first step), so radius x rate every `every` steps ends at g exactly only
+    # in a single run (LIGGGHTS' packing tutorial grows 1.39x in one run; its neighbour lists follow)
+    plan.update(chunks=1, runs=[plan["steps"] // plan["every"] * plan["every"]])
+    rate = plan["factor"] ** (plan["every"] / plan["runs"][0])
+    return render(env, "grow.j2", factor=plan["factor"], rate=rate, every=plan["every"], steps=plan["steps"],
+                  fraction=scene.insertion.grow_to_fraction, chunks=plan["chunks"], runs=plan["runs"],
+                  relax=plan["relax"], servo=servo_id)
 
 
 def required_capabilities(scene: Scene, meshes: list[WallMesh]) -> set[str]:

@@ -85,10 +85,14 @@ class LiggghtsRunner:
         return Profile(cmd, launcher, liggghts_env())
 
     def run(self, run_dir: Path, prepared: Prepared, *, np: int = 1, timeout_s: float | None = None,
-            progress: bool | None = None) -> RunResult:
+            progress: bool | None = None, resume: dict | None = None) -> RunResult:
         run_dir = Path(run_dir)
         manifest, total, profile, prog = begin(self, run_dir, prepared, np, progress)
         cmd = profile.command()
+        if resume is not None:  # run/resume.prepare_resume: the resume deck from a checkpoint
+            cmd[cmd.index("in.deck")] = resume["deck"]
+            for key in ("checkpoint", "first", "second", "stage", "stage_end"):
+                cmd += ["-var", key, str(resume[key])]
         forced_before = set(run_dir.glob(FORCED_RESTART))
         run = stream(cmd, run_dir, prog, timeout_s, what="LIGGGHTS", env=profile.env)
         rc, status, reason, atoms, write_error, wall = (run.rc, run.status, run.reason, run.atoms,
@@ -100,7 +104,11 @@ class LiggghtsRunner:
             if rc != 0 or found:
                 status = "failed"
                 reason = found or f"LIGGGHTS exited with code {rc}"
-        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, total, forced_before)
+        from demdeck.tables import final_step
+
+        # a settling stage ends before its cap: the run is whole when it reached its last stage's real end
+        expected = final_step(run_dir, total, manifest.stages[-1].name if manifest.stages else None)
+        status, reason, leftovers = _after_run(run_dir, status, reason, rc, prog.step, expected, forced_before)
         status, reason = disk_verdict(run_dir, status, reason, write_error, run.low_space)
         res = RunResult(status=status, engine=self.engine, engine_version=version, scene_id=prepared.scene_id,
                         wall_s=round(wall, 3), steps_completed=prog.step, total_steps=total, np=np,

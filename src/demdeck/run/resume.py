@@ -1,0 +1,235 @@
+"""Checkpoints and `demdeck run --resume`: which checkpoint is the latest complete one, and the files
+a resumed run needs (the earlier part's log, screen and averages set aside, resume.json listing them).
+
+A deck with checkpoints (outputs.json ``checkpoints``) writes ``restart N a b``: the two files in turn,
+so a kill while one is written leaves the other whole. Neither engine prints anything when it writes
+one; a restart file's step is in its header (NTIMESTEP, after VERSION and three size fields), and a
+file is known to be whole when the same engine process printed a thermo row at or after its step (the
+engine writes the restart at step S before the thermo row of step S, and the checkpoint interval is a
+multiple of the thermo interval), or when it is the very checkpoint the last resume started from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+from demdeck.engines.manifest import Manifest, load_manifest
+from demdeck.errors import DemError, ParseError
+from demdeck.fsutil import write_json_atomic
+from demdeck.tables import RESUME, real_stages, resume_parts, stage_ends
+
+_THERMO = re.compile(r"^\s*(\d+)\s+(\d+)\s", re.M)
+LOGS = {"liggghts": "log.liggghts", "lammps": "log.lammps"}
+
+
+@dataclass
+class Checkpoint:
+    file: str          # relative to the run directory
+    other: str         # the other file of the pair (written first by the resumed run)
+    step: int
+
+
+def checkpoint_step(path: Path) -> int | None:
+    """The step in a LAMMPS/LIGGGHTS restart file's header (the old unversioned format of LIGGGHTS
+    3.8: int flags each followed by its value), or None when the header is cut or not one."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(4096)
+    except OSError:
+        return None
+    try:
+        off = 0
+        flag, n = struct.unpack_from("<ii", data, off)
+        if flag != 0 or not 0 < n < 1024:
+            return None
+        off += 8 + n
+        for want in (1, 2, 3):  # SMALLINT TAGINT BIGINT sizes
+            flag, _ = struct.unpack_from("<ii", data, off)
+            if flag != want:
+                return None
+            off += 8
+        flag, n = struct.unpack_from("<ii", data, off)  # UNITS
+        if flag != 4 or not 0 < n < 64:
+            return None
+        off += 8 + n
+        flag, step = struct.unpack_from("<iq", data, off)  # NTIMESTEP
+        return int(step) if flag == 5 and step >= 0 else None
+    except struct.error:
+        return None
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_bytes().decode("utf-8", errors="replace")
+    except OSError:
+        return ""
+
+
+def _proven_step(run_dir: Path, engine: str) -> int:
+    """The last thermo row the latest engine process printed (its screen capture or its log)."""
+    best = -1
+    for name in ("screen.txt", LOGS.get(engine, "log.liggghts")):
+        for m in _THERMO.finditer(_read(run_dir / name)):
+            best = max(best, int(m.group(1)))
+    return best
+
+
+def latest_checkpoint(run_dir: str | os.PathLike, manifest: Manifest | None = None) -> Checkpoint | None:
+    run_dir = Path(run_dir)
+    manifest = manifest or load_manifest(run_dir)
+    ck = manifest.checkpoints
+    if ck is None or len(ck.files) != 2:
+        return None
+    proven = _proven_step(run_dir, manifest.engine)
+    parts = resume_parts(run_dir)
+    started = parts[-1].get("resumed_from") if parts else None
+    best = None
+    for k, f in enumerate(ck.files):
+        step = checkpoint_step(run_dir / f)
+        if step is None:
+            continue
+        whole = step <= proven or (isinstance(started, dict) and started.get("file") == f
+                                   and started.get("step") == step)
+        if whole and (best is None or step > best.step):
+            best = Checkpoint(f, ck.files[1 - k], step)
+    return best
+
+
+def _marks_before(run_dir: Path, step: int) -> dict:
+    marks = stage_ends(run_dir)
+    return {k: ({n: s for n, s in v.items() if s <= step} if isinstance(v, dict) else v)
+            for k, v in marks.items()}
+
+
+def resume_point(run_dir: Path, manifest: Manifest, ck: Checkpoint) -> dict:
+    """Where the run goes on from checkpoint `ck`: the stage it was in, and that stage's last step."""
+    marks = _marks_before(run_dir, ck.step)
+    if manifest.growth_end_step is not None and (marks["growth_end"] is None or marks["growth_end"] > ck.step):
+        raise DemError(f"{run_dir}: the checkpoint at step {ck.step} is from the growth of the grains, which "
+                       f"a resume does not continue; run the scene again")
+    stages = real_stages([s.model_dump() for s in manifest.stages], marks)
+    for s in stages:
+        if s["name"] not in marks["ends"]:
+            return {"stage": s["name"], "stage_end": int(s["last_step"])}
+    return {"stage": "end", "stage_end": ck.step}
+
+
+def prepare_resume(run_dir: str | os.PathLike) -> dict:
+    """Set the killed part's outputs aside (log, screen, averages, result.json as `*.partN.*`), note
+    them in resume.json, and return what the runner passes to the resume deck."""
+    run_dir = Path(run_dir)
+    manifest = load_manifest(run_dir)
+    if manifest.checkpoints is None and manifest.engine == "lammps":
+        raise DemError(f"{run_dir}: a LAMMPS run cannot be resumed yet (demdeck's LAMMPS decks write no "
+                       f"checkpoints; LIGGGHTS runs resume); run the scene again")
+    if manifest.checkpoints is None or not manifest.checkpoints.resume_deck:
+        raise DemError(f"{run_dir}: its deck writes no checkpoints (outputs.restart_every_steps = 0, or an "
+                       f"older demdeck): it cannot be resumed; run the scene again")
+    from demdeck.sweep.progress import current_step
+    from demdeck.sweep.state import alive
+
+    result = _json(run_dir / "result.json")
+    if isinstance(result, dict) and result.get("status") == "completed":
+        raise DemError(f"{run_dir} completed: nothing to resume")
+    record = _json(run_dir / ".running.json")
+    if isinstance(record, dict) and any(isinstance(record.get(k), int) and alive(record[k], record.get(f"{k}_start"))
+                                        for k in ("pid", "demdeck_pid")):
+        raise DemError(f"{run_dir} is running (pid {record.get('pid')}): stop it before resuming it")
+    try:
+        stopped, _ = current_step(run_dir, {})
+    except (OSError, ValueError):
+        stopped = None
+    ck = latest_checkpoint(run_dir, manifest)
+    if ck is None:
+        raise DemError(f"{run_dir}: no complete checkpoint yet (the run stopped before its first one, every "
+                       f"{manifest.checkpoints.every} steps); run the scene again")
+    point = resume_point(run_dir, manifest, ck)
+    parts = resume_parts(run_dir)
+    n = len(parts) + 1
+    part = {"part": n, "until_step": ck.step, "stopped_at_step": stopped}
+    moves = [(LOGS.get(manifest.engine, "log.liggghts"), "log"), ("screen.txt", "screen"),
+             ("result.json", "result")]
+    if manifest.averages is not None:
+        moves.append((manifest.averages.file, "averages"))
+    if manifest.averages is not None:
+        _trim_averages(run_dir / manifest.averages.file, ck.step)
+    for name, key in moves:
+        src = run_dir / name
+        if src.is_file():
+            stem, dot, ext = src.name.partition(".")
+            dst = src.with_name(f"{stem}.part{n}.{ext}" if dot else f"{stem}.part{n}")
+            os.replace(src, dst)
+            part[key] = str(dst.relative_to(run_dir))
+    part["resumed_from"] = {"file": ck.file, "step": ck.step}
+    write_json_atomic(run_dir / RESUME, {"parts": parts + [part]})
+    return {"deck": manifest.checkpoints.resume_deck, "checkpoint": ck.file, "first": ck.other,
+            "second": ck.file, "step": ck.step, **point}
+
+
+def _trim_averages(path: Path, step: int) -> None:
+    """The stopped part's averages up to the checkpoint's step, its comment lines kept; a row the kill
+    cut mid-write goes (the resumed run writes every row after the checkpoint again)."""
+    from demdeck.fsutil import write_bytes_atomic
+
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return
+    keep = []
+    for line in data[:data.rfind(b"\n") + 1].splitlines(keepends=True):
+        tok = line.split(None, 1)
+        if tok and tok[0].isdigit() and int(tok[0]) > step:
+            break
+        keep.append(line)
+    if b"".join(keep) != data:
+        write_bytes_atomic(path, b"".join(keep))
+
+
+def resumable(run_dir: Path) -> Checkpoint | None:
+    """The checkpoint an interrupted run can resume from (None: none, or not a checkpointing deck)."""
+    try:
+        return latest_checkpoint(run_dir)
+    except (ParseError, OSError, ValueError):
+        return None
+
+
+def _json(path: Path):
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def prepared_of(run_dir: str | os.PathLike):
+    """What a runner needs of a run directory's scene (scene.json): the scene, its id and engine."""
+    from demdeck.engines.prepare import Prepared
+    from demdeck.scene.model import Scene
+
+    run_dir = Path(run_dir)
+    try:
+        data = json.loads((run_dir / "scene.json").read_text(encoding="utf-8"))
+        scene = Scene.model_validate(data["scene"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise DemError(f"{run_dir}: cannot read its scene.json ({exc}): it cannot be resumed") from None
+    return Prepared(scene, data["scene_id"], data["engine"], (), None, None)
+
+
+def resumable_case(run_dir: str | os.PathLike, scene_id: str) -> bool:
+    """Whether a sweep's case directory holds a run of this scene that was interrupted - killed, preempted,
+    requeued: no result.json, or one that says interrupted, timed out or killed by a signal - and has a
+    complete checkpoint to go on from. A run that failed on its own (an engine error) is run afresh."""
+    run_dir = Path(run_dir)
+    meta = _json(run_dir / "scene.json")
+    if not isinstance(meta, dict) or meta.get("scene_id") != scene_id:
+        return False
+    result = _json(run_dir / "result.json")
+    if isinstance(result, dict):
+        status, reason = result.get("status"), str(result.get("reason") or "")
+        if status == "completed" or (status == "failed" and "killed by SIG" not in reason):
+            return False
+    return resumable(run_dir) is not None

@@ -1,0 +1,156 @@
+"""Checkpoints and `demdeck run --resume` (issue 15, item 2): a real LIGGGHTS run killed with SIGKILL
+half-way, resumed from its last complete checkpoint, agrees with the uninterrupted run; its tables hold
+every output step once; a checkpoint cut mid-write is never the one resumed from."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import struct
+import subprocess
+
+import pandas as pd
+import pytest
+
+from demdeck.engines.prepare import prepare
+from demdeck.run.resume import checkpoint_step, latest_checkpoint
+from demdeck.scene.load import load_scene
+from demdeck.scene.model import DEFAULT_RESTART_EVERY_STEPS
+
+from conftest import DATA, DEMDECK, requires_liggghts, run_cli, wait_for
+
+PACK = DATA / "response_pack.toml"
+
+
+def _header(step: int) -> bytes:
+    """The start of a LIGGGHTS 3.8 restart file: VERSION, the three int sizes, UNITS, NTIMESTEP."""
+    v = b"LIGGGHTS-PUBLIC 3.8.0\0"
+    return (struct.pack("<ii", 0, len(v)) + v + struct.pack("<iiiiii", 1, 4, 2, 4, 3, 8)
+            + struct.pack("<ii", 4, 3) + b"si\0" + struct.pack("<iq", 5, step))
+
+
+def test_checkpoint_step_reads_the_header_and_refuses_a_cut_one(tmp_path):
+    f = tmp_path / "c"
+    f.write_bytes(_header(123456) + b"\0" * 64)
+    assert checkpoint_step(f) == 123456
+    f.write_bytes(_header(123456)[:-5])  # cut inside the step
+    assert checkpoint_step(f) is None
+    f.write_bytes(b"")
+    assert checkpoint_step(f) is None
+    assert checkpoint_step(tmp_path / "absent") is None
+
+
+def test_checkpoints_are_default_and_not_in_the_scene_id():
+    plain = prepare(load_scene(PACK, []), "liggghts")
+    assert plain.scene.outputs.restart_every_steps == DEFAULT_RESTART_EVERY_STEPS
+    deck = plain.deck.files["in.deck"]
+    assert f"restart {DEFAULT_RESTART_EVERY_STEPS} post/checkpoint.a post/checkpoint.b" in deck
+    assert "in.resume" in plain.deck.files and plain.deck.manifest.checkpoints.every == DEFAULT_RESTART_EVERY_STEPS
+    other = prepare(load_scene(PACK, ["outputs.restart_every_steps=700"]), "liggghts")
+    # rounded up to the thermo interval (every_steps 500): a thermo row proves a checkpoint whole
+    assert "restart 1000 post/checkpoint.a" in other.deck.files["in.deck"]
+    assert other.scene_id == plain.scene_id  # checkpoints change no physics
+    off = prepare(load_scene(PACK, ["outputs.restart_every_steps=0"]), "liggghts")
+    assert "restart" not in off.deck.files["in.deck"] and "in.resume" not in off.deck.files
+    assert off.deck.manifest.checkpoints is None
+
+
+def _kill_half_way(out, at_step: int):
+    """`demdeck run` of the pack, its engine killed with SIGKILL (a preemption) once the averages file
+    has a row at `at_step` (past a checkpoint)."""
+    proc = subprocess.Popen([*DEMDECK, "run", str(PACK), "--out", str(out), "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+    def far_enough():
+        try:
+            rows = (out / "post/wall_forces.txt").read_text().split("\n")[:-1]
+            return int(rows[-1].split()[0]) >= at_step and json.loads((out / ".running.json").read_text())["pid"]
+        except (OSError, ValueError, IndexError, KeyError):
+            return None
+
+    pid = wait_for(far_enough, 300, f"the averages file to reach step {at_step}")
+    os.kill(pid, signal.SIGKILL)
+    proc.communicate(timeout=120)
+    return proc.returncode
+
+
+@requires_liggghts
+@pytest.mark.engine
+def test_killed_run_resumes_and_agrees_with_an_uninterrupted_one(tmp_path):
+    full = tmp_path / "full"
+    run_cli("run", PACK, "--out", full, "--quiet", check=True)
+    killed = tmp_path / "killed"
+    assert _kill_half_way(killed, 36000) != 0
+    last = int((killed / "post/wall_forces.txt").read_text().split("\n")[-2].split()[0])
+
+    status = run_cli("status", killed).stdout
+    ck = latest_checkpoint(killed)
+    assert ck is not None and ck.step % DEFAULT_RESTART_EVERY_STEPS == 0 and ck.step < last
+    assert f"interrupted at step {last} of" in status
+    assert f"resumable from the checkpoint at step {ck.step}" in status
+
+    # a checkpoint cut while it was written is never the one resumed from: a copy of the killed run
+    # whose newer checkpoint is cut falls back to the older, whole one
+    probe = tmp_path / "probe"
+    shutil.copytree(killed, probe)
+    (probe / ck.file).write_bytes((probe / ck.file).read_bytes()[:20])
+    older = latest_checkpoint(probe)
+    assert older is not None and older.file == ck.other and older.step == ck.step - DEFAULT_RESTART_EVERY_STEPS
+    (probe / ck.other).write_bytes(_header(ck.step + DEFAULT_RESTART_EVERY_STEPS))  # being written at the kill
+    assert latest_checkpoint(probe) is None
+
+    with open(killed / "post/wall_forces.txt", "ab") as fh:  # a row cut mid-write (demdeck killed too)
+        fh.write(f"{last + 500} 1.5 2".encode())
+    proc = run_cli("run", "--resume", killed, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((killed / "result.json").read_text())
+    assert result["status"] == "completed" and result["tables"]["complete"]
+    assert json.loads((killed / "resume.json").read_text())["parts"][0]["until_step"] == ck.step
+    assert run_cli("status", killed).stdout.split(": ", 1)[1].startswith("completed")
+
+    a, b = pd.read_csv(full / "stress.csv"), pd.read_csv(killed / "stress.csv")
+    assert not b.duplicated(["step", "wall"]).any()
+    assert list(a["step"]) == list(b["step"]) and list(a["wall"]) == list(b["wall"])  # no step missing
+    before = a["step"] <= ck.step  # the part before the checkpoint is the killed run's own rows
+    pd.testing.assert_series_equal(a.loc[before, "mean_normal_stress_pa"], b.loc[before, "mean_normal_stress_pa"])
+    ra, rb = pd.read_csv(full / "response.csv"), pd.read_csv(killed / "response.csv")
+    assert list(ra["stage"]) == list(rb["stage"]) and list(ra["step"]) == list(rb["step"])
+    assert (ra["porosity_core"] - rb["porosity_core"]).abs().max() < 0.005
+    assert ((ra["held_stress_pa"] - rb["held_stress_pa"]) / ra["held_stress_pa"]).abs().max() < 0.005
+
+
+@requires_liggghts
+@pytest.mark.engine
+def test_a_sweep_case_killed_with_its_worker_resumes_from_its_checkpoint(tmp_path):
+    from demdeck.sweep.state import case_states
+
+    from conftest import sweep_proc, write_study
+
+    study = write_study(tmp_path, f'name = "resume"\nbase = "{PACK}"\n[sweep]\n"insertion.seed" = [29]\n')
+    out = tmp_path / "sweep"
+    proc = sweep_proc(study, out, "--jobs", "1")
+
+    def past_a_checkpoint():
+        for rec_path in (out / ".running").glob("*.json") if (out / ".running").is_dir() else []:
+            try:
+                rec = json.loads(rec_path.read_text())
+                rows = (out / "cases" / rec_path.stem / "post/wall_forces.txt").read_text().split("\n")[:-1]
+                if int(rows[-1].split()[0]) >= 2 * DEFAULT_RESTART_EVERY_STEPS + 1000:
+                    return rec
+            except (OSError, ValueError, IndexError):
+                continue
+        return None
+
+    rec = wait_for(past_a_checkpoint, 300, "the case to pass a checkpoint")
+    os.kill(rec["pid"], signal.SIGKILL)  # the worker; the pool kills its engine and runs the case again
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    (state,) = case_states(out).values()
+    assert state.outcome["resumed_from_step"] >= DEFAULT_RESTART_EVERY_STEPS, state.outcome
+    assert state.state in ("done", "unsettled") and state.outcome["status"] == "completed"
+    case = out / "cases" / rec["case_id"]
+    table = pd.read_csv(case / "stress.csv")
+    assert not table.duplicated(["step", "wall"]).any()
+    assert json.loads((case / "result.json").read_text())["tables"]["complete"]

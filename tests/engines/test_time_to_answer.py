@@ -1,0 +1,153 @@
+"""Issue 13, the same answer in less time, on tiny real decks (seconds each): stages that end when the
+servo has settled (a label / if / jump loop in the deck, both engines), their real ends read from the log
+by the tables, the plateaus and the response; a capped stage is unsettled and the run says so; dense
+starts by radius growth; the refusals that go with them."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from demdeck import physics
+from demdeck.run.status import run_state
+from demdeck.scene.load import load_scene
+from demdeck.tables import plateaus, stage_ends, stress_table
+
+from conftest import STUDIES, requires_liggghts, run_cli
+
+
+def _has_lammps() -> bool:
+    try:
+        from demdeck.engines.lammps.loader import load
+
+        load()
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+requires_lammps = pytest.mark.skipif(not _has_lammps(), reason="the lammps wheel is not installed")
+
+SMOKE = STUDIES / "smoke.toml"
+pytestmark = [pytest.mark.engine]
+
+
+def _run(out, *extra, engine="liggghts", check=True):
+    return run_cli("run", SMOKE, "--out", out, "--engine", engine, *extra, check=check)
+
+
+def _result(out) -> dict:
+    return json.loads((out / "result.json").read_text())
+
+
+@pytest.mark.parametrize("engine", [pytest.param("liggghts", marks=requires_liggghts),
+                                    pytest.param("lammps", marks=requires_lammps)])
+def test_settling_stage_ends_at_its_real_end_and_everything_reads_it(tmp_path, engine):
+    out = tmp_path / engine
+    _run(out, engine=engine)
+    res = _result(out)
+    manifest = json.loads((out / "outputs.json").read_text())
+    marks = stage_ends(out)
+    end = marks["ends"]["load"]
+    # the deck's loop ended the stage before its cap, and said so in the log
+    assert res["status"] == "completed" and res["answer"] == "settled" and res["capped_stages"] == []
+    assert end < manifest["total_steps"] and res["steps_completed"] == end
+    assert "load" in marks["plateau_from"] and end - marks["plateau_from"]["load"] == \
+        manifest["stages"][-1]["plateau_steps"]
+    # tables: the stage ends at the real end; the plateau window is the deck's plateau
+    table = stress_table(out)
+    assert int(table[table["stage"] == "load"]["step"].max()) == end
+    plate = plateaus(table)
+    plate = plate[plate["stage"] == "load"].set_index("wall")
+    assert plate.loc["upper", "settled_step"] == marks["plateau_from"]["load"]
+    assert abs(plate.loc["upper", "relative_error"]) < 0.01
+    # a settled run is completed, its tables complete, not "interrupted" at step X of the cap
+    state = run_state(out)
+    assert state.state == "completed" and "interrupted" not in state.detail
+    assert res["tables"]["complete"] is True
+    # the stage-end dumps were written at the real end, and the response reads them there
+    resp = pd.read_csv(out / "response.csv")
+    assert list(resp["step"]) == [end] and bool(resp["settled"].iloc[0])
+    assert 0.3 < resp["porosity_core"].iloc[0] < 0.5
+    assert 0 < resp["inertial_number"].iloc[0] < physics.INERTIAL_NUMBER_LIMIT
+
+
+@requires_liggghts
+def test_capped_stage_is_unsettled_and_the_run_says_it_hit_its_cap(tmp_path):
+    out = tmp_path / "capped"
+    proc = _run(out, "--set", "stages[load].steps=8000")   # the platen is still approaching there
+    res = _result(out)
+    assert res["capped_stages"] == ["load"] and res["answer"] == "unsettled"
+    assert res["unsettled_stages"] == ["load"]
+    assert "hit its cap" in proc.stderr
+    assert not bool(pd.read_csv(out / "response.csv")["settled"].iloc[0])
+
+
+@requires_liggghts
+def test_duration_stage_and_settled_stage_give_the_same_pack(tmp_path):
+    """The smaller variant of the shipped-against-reference check: the smoke scene run to its fixed
+    length (until = "duration", today's behaviour) and ending when settled give the same pack porosity
+    within 0.01 and the same held stress within 1 %, in fewer steps. (The smoke cell is 5 grains across:
+    its core box, 2 diameters from every wall, is about one grain wide, so porosity_core there is one
+    grain's noise; the core porosity is compared on the full proppant scene, BENCHMARKS.md "Time to
+    answer".)"""
+    a, b = tmp_path / "duration", tmp_path / "settled"
+    _run(a, "--set", 'stages[load].until="duration"')
+    _run(b)
+    ra, rb = pd.read_csv(a / "response.csv").iloc[0], pd.read_csv(b / "response.csv").iloc[0]
+    assert abs(ra["porosity"] - rb["porosity"]) < 0.01
+    assert abs(ra["held_stress_pa"] / rb["held_stress_pa"] - 1) < 0.01
+    assert _result(b)["steps_completed"] < 0.9 * _result(a)["steps_completed"]
+
+
+@pytest.mark.parametrize("engine", [pytest.param("liggghts", marks=requires_liggghts),
+                                    pytest.param("lammps", marks=requires_lammps)])
+def test_grown_dense_start_is_unstressed_and_shortens_the_approach(tmp_path, engine):
+    out = tmp_path / engine
+    _run(out, "--set", 'insertion.method="grow"', "--set", "insertion.volume_fraction=0.25",
+         "--set", "insertion.grow_to_fraction=0.48", engine=engine)
+    res = _result(out)
+    assert res["status"] == "completed" and res["answer"] == "settled"
+    growth = res["growth"]
+    assert growth["ok"] and growth["fraction"] < 0.10          # residual platen stress after growth
+    assert growth["end_step"] == json.loads((out / "outputs.json").read_text())["growth_end_step"]
+    parts = pd.read_csv(out / "post/stage_load_particles.txt", sep=r"\s+", skiprows=9, header=None)
+    assert parts[5].max() == pytest.approx(0.0002, rel=1e-3)    # grown back to the scene's radius
+
+
+def test_growth_target_at_jamming_is_refused_naming_the_range():
+    scene = load_scene(SMOKE, overrides=['insertion.method="grow"', "insertion.volume_fraction=0.3",
+                                         "insertion.grow_to_fraction=0.6"]).scene
+    msg = " ".join(physics.stability_problems(scene))
+    assert "grow_to_fraction 0.6 overshoots" in msg and "above volume_fraction (0.3) and below 0.53" in msg
+
+
+def test_estimate_follows_the_insertion_method_and_settling():
+    from demdeck import cost
+
+    ref = load_scene(STUDIES / "proppant_compression_reference.toml").scene
+    new = load_scene(STUDIES / "proppant_compression.toml").scene
+    e_ref, e_new = cost.estimate(ref), cost.estimate(new)
+    assert e_new.loose_steps < e_ref.loose_steps / 3        # the grown start: a short approach
+    assert e_new.steps < e_ref.steps / 2 and e_new.cap_steps >= e_new.steps
+    assert e_ref.steps == e_ref.cap_steps                    # fixed durations: the plan is the run
+
+
+def test_settle_window_is_a_few_wave_transits_in_whole_output_intervals():
+    scene = load_scene(STUDIES / "proppant_compression.toml").scene
+    dt, _ = physics.timestep(scene)
+    stage = scene.stages[1]
+    transit = physics.pack_transit_s(scene, stage.target_stress_pa) / dt
+    window = physics.settle_window_steps(scene, stage, dt)
+    assert 100 < transit < 300                          # ~5 us across the 3.7 mm cell, ~170 steps
+    assert window % scene.outputs.every_steps == 0 and window >= physics.SETTLE_TRANSITS * transit
+
+
+def test_density_scaling_lengthens_the_step_and_is_refused_past_the_quasi_static_limit():
+    base = load_scene(STUDIES / "proppant_compression.toml").scene
+    scaled = load_scene(STUDIES / "proppant_compression.toml", overrides=["material.density_scaling=4"]).scene
+    assert physics.timestep(scaled)[0] == pytest.approx(2 * physics.timestep(base)[0])
+    heavy = load_scene(STUDIES / "proppant_compression.toml", overrides=["material.density_scaling=16"]).scene
+    assert any("inertial number" in p for p in physics.stability_problems(heavy))
