@@ -178,8 +178,14 @@ def sigterm_case(tmp_path: Path, reference, after: str = "post/mesh_lower_20000.
     assert r["status"] == "failed" and not r["complete"]
     assert "stopped early" in r["reason"] and "SIGTERM" in r["reason"], r["reason"]
     assert not list(out.glob("restart_forced_*.data"))  # removed, and recorded
-    assert r["leftovers"] and r["leftovers"][0]["file"].startswith("restart_forced_liggghts_")
-    assert r["leftovers"][0]["bytes"] > 0
+    # LIGGGHTS writes restart_forced_<pid>.data when the signal lands inside a `run`; a settling stage runs
+    # in chunks, and a signal that lands between two of them can end the deck without the file: then the
+    # screen's "SIGINT/SIGTERM caught" line is what tells (the reason names SIGTERM either way, above)
+    if r["leftovers"]:
+        assert r["leftovers"][0]["file"].startswith("restart_forced_liggghts_")
+        assert r["leftovers"][0]["bytes"] > 0
+    else:
+        assert "SIGINT/SIGTERM caught" in (out / "screen.txt").read_text()
     from demdeck.parsers import read_log
     log = read_log(out / "log.liggghts", allow_truncated=True)
     assert not log.finished and log.runs[-1].complete is False

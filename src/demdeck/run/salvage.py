@@ -57,9 +57,10 @@ def _signal_name(rc: int) -> str | None:
 
 
 def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: int, total: int,
-               forced_before: set[Path]):
-    """What a plain exit code hides: signals, a run stopped early with exit code 0.
-    Returns (status, reason, leftovers)."""
+               forced_before: set[Path], screen: str = ""):
+    """What a plain exit code hides: signals, a run stopped early with exit code 0 (LIGGGHTS prints
+    "SIGINT/SIGTERM caught" on the screen and writes restart_forced_<pid>.data, or not, if the signal lands
+    between two runs of a settling stage's loop). Returns (status, reason, leftovers)."""
     where = f" at step {step} of {total}" if total else ""
     forced = sorted(set(run_dir.glob(FORCED_RESTART)) - forced_before)
     sig = _signal_name(rc)
@@ -68,9 +69,11 @@ def _after_run(run_dir: Path, status: str, reason: str | None, rc: int, step: in
             reason = f"a file reached the file-size limit (RLIMIT_FSIZE, ulimit -f): LIGGGHTS was stopped by SIGXFSZ{where}"
         else:
             reason = f"LIGGGHTS was killed by {sig}{where}"
-    if status == "completed" and forced:
+    caught = forced or "SIGINT/SIGTERM caught" in screen
+    if status == "completed" and caught:
+        wrote = forced[0].name if forced else "a forced restart file"
         status, reason = "failed", (f"LIGGGHTS caught SIGTERM/SIGINT and stopped early{where} (it then writes "
-                                    f"{forced[0].name} and exits with code 0)")
+                                    f"{wrote} and exits with code 0)")
     elif status == "completed" and total and step < total:
         status, reason = "failed", f"LIGGGHTS exited with code {rc} but stopped early{where}"
     leftovers = []
