@@ -447,3 +447,20 @@ def test_truncated_and_corrupted_avetime_raise(tmp_path):
     with pytest.raises(ParseError, match="steps must increase") as e:
         read_avetime(p)
     assert_names(e, p, 22)
+
+
+def test_signal_message_between_two_values_of_a_thermo_row(tmp_path):
+    """LIGGGHTS' "SIGINT/SIGTERM caught" line can cut a screen row after a value's trailing spaces (seen in
+    a real screen capture): the row is rejoined; a complete row before the message is left alone."""
+    from demdeck.parsers import read_log
+
+    head = "Step Atoms KinEng CPU \n   24000      132  3.1805425e-06     0.86251598 \n"
+    msg = "SIGINT/SIGTERM caught - Writing restart on next occasion and quitting after that.\n"
+    cut = tmp_path / "cut.txt"
+    cut.write_text(head + "   24500      132   3.279128e-06     \n" + msg + "0.88366223 \n"
+                   "   25000      132  3.2676561e-06     0.90753054 \n")
+    t = read_log(cut).thermo
+    assert t["step"].tolist() == [24000, 24500, 25000] and t["CPU"].iloc[1] == pytest.approx(0.88366223)
+    whole = tmp_path / "whole.txt"
+    whole.write_text(head + msg + "   25000      132  3.2676561e-06     0.90753054 \n")
+    assert read_log(whole).thermo["step"].tolist() == [24000, 25000]

@@ -156,6 +156,18 @@ def _dedupe(names: list[str]) -> list[str]:
     return out
 
 
+def _cut_row(line: str, before: str) -> bool:
+    """`line` is the first part of a thermo row cut by a message: it starts with a step number and is cut
+    inside a value, or holds fewer values than the complete row above it (thermo rows end with a space)."""
+    words = line.split()
+    if not words or not INT_RE.fullmatch(words[0]):
+        return False
+    if line[-1:].strip():
+        return True
+    above = before.split()
+    return bool(above) and INT_RE.fullmatch(above[0]) is not None and len(words) < len(above)
+
+
 def read_log(path: str | os.PathLike, *, allow_truncated: bool = False) -> Log:
     """Parse a LIGGGHTS or LAMMPS log (or screen capture).  See the module docstring for the rules.
 
@@ -183,9 +195,9 @@ def parse_log(text: str, path: str | os.PathLike = "<log>", *, allow_truncated: 
     last_index = len(lines) - 1
     for i in range(1, last_index):
         # LIGGGHTS' signal handlers print a line of their own, which may fall inside a thermo row of an
-        # unbuffered screen capture ("  25000  132  3.199973" / the message / "6e-06  0.434"): rejoin it
-        if (_SIGNAL_MSG.match(lines[i]) and lines[i - 1][-1:].strip()
-                and INT_RE.fullmatch((lines[i - 1].split() or [""])[0])):
+        # unbuffered screen capture ("  25000  132  3.199973" / the message / "6e-06  0.434"), also between
+        # two values ("24500  132  3.279128e-06  " / the message / "0.88366223 "): rejoin the row
+        if _SIGNAL_MSG.match(lines[i]) and _cut_row(lines[i - 1], lines[i - 2] if i >= 2 else ""):
             lines[i - 1], lines[i + 1] = lines[i - 1] + lines[i + 1], ""
 
     engine = version = None
