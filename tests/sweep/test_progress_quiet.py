@@ -41,3 +41,12 @@ def test_without_the_flag_a_pipe_still_gets_status_lines(tmp_path):
 def test_the_flag_reaches_the_executors():
     args = types.SimpleNamespace(executor="local", jobs=1, np=1, nodes=1, no_progress=True)
     assert _executor(args).progress is False
+
+
+def test_an_unsettled_case_is_counted_as_unsettled_not_failed(tmp_path):
+    out = io.StringIO()
+    prog = Progress(tmp_path, total=3, done_before=0, enabled=False, stream=out)
+    prog.finish(_case("a" * 16 + "-liggghts"), {"state": "unsettled", "reason": "load ended before the servo settled"})
+    prog.finish(_case("b" * 16 + "-liggghts"), {"state": "failed", "reason": "boom"})
+    assert "[1/3] UNSETTLED" in out.getvalue() and "[2/3] FAILED" in out.getvalue()
+    assert prog.line().startswith("0/3 done, 1 unsettled, 1 failed")

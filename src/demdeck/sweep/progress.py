@@ -56,7 +56,7 @@ class Progress:
         self.tty = self.stream.isatty() if enabled is None else enabled
         self.quiet = enabled is False  # --no-progress: one line per finished case, no status lines
         self.study_dir, self.total = study_dir, total
-        self.done, self.failed = done_before, 0
+        self.done, self.failed, self.unsettled = done_before, 0, 0
         self.running: dict[str, str] = {}       # case id -> label
         self.t0 = time.monotonic()
         self._last_line = 0.0
@@ -67,12 +67,14 @@ class Progress:
 
     def finish(self, case: Case, outcome: dict) -> None:
         self.running.pop(case.case_id, None)
-        ok = outcome.get("state") == "done"
+        state = outcome.get("state")
+        ok = state == "done"
         self.done += ok
-        self.failed += not ok
+        self.unsettled += state == "unsettled"
+        self.failed += not ok and state != "unsettled"
         wall = outcome.get("elapsed_s")
-        label = "done  " if ok else ("UNSETTLED" if outcome.get("state") == "unsettled" else "FAILED")
-        msg = (f"[{self.done + self.failed}/{self.total}] {label} {case.case_id} "
+        label = "done  " if ok else ("UNSETTLED" if state == "unsettled" else "FAILED")
+        msg = (f"[{self.done + self.unsettled + self.failed}/{self.total}] {label} {case.case_id} "
                f"({case.label()})" + (f" in {wall:.1f} s" if isinstance(wall, (int, float)) else ""))
         if not ok:
             msg += f": {outcome.get('reason')}"
@@ -91,8 +93,8 @@ class Progress:
 
     def line(self) -> str:
         el = time.monotonic() - self.t0
-        parts = [f"{self.done}/{self.total} done" + (f", {self.failed} failed" if self.failed else "")
-                 + f", {len(self.running)} running, {el:.0f} s"]
+        parts = [f"{self.done}/{self.total} done" + (f", {self.unsettled} unsettled" if self.unsettled else "")
+                 + (f", {self.failed} failed" if self.failed else "") + f", {len(self.running)} running, {el:.0f} s"]
         for cid in self.running:
             step, total = current_step(self.study_dir / CASES_DIR / cid)
             short = f"{cid[:8]}-{cid.rsplit('-', 1)[-1][:3]}"
