@@ -37,13 +37,14 @@ def _dump_files(run_dir: Path, pattern: str | None = None) -> list[tuple[int, Pa
     if not found:
         found += [(s, p, "lammps") for s, p in series("post/particles_*.txt", run_dir)]
         found += [(s, p, "vtk") for s, p in series("post/particles_*.vtk", run_dir)]
-    if man is not None:  # the grains at each loading stage's real end (the deck writes them for the response)
-        from demdeck.parsers.dump import read_dump
+    if man is not None and man.stage_dumps:  # the grains at each loading stage's real end (for the response)
+        from demdeck.tables import stage_ends
 
+        ends = stage_ends(run_dir)["ends"]  # the step each file was written at, from the deck's own markers
         for sd in man.stage_dumps:
             path = run_dir / sd.particles
             if path.is_file():
-                found.append((int(read_dump(path, allow_partial_tail=False)["step"].max()), path, "lammps"))
+                found.append((int(ends.get(sd.stage, sd.step)), path, "lammps"))
     if not found and man is None:  # a hand-written deck: its particle dumps by content, whatever their name
         from demdeck.tables import particle_series
 
