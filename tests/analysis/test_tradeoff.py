@@ -4,6 +4,7 @@ feature variants' decks, and a real quick pass of scripts/make_tradeoff_docs.py 
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -39,6 +40,75 @@ def test_errors_against_the_most_accurate_and_the_cheapest_within_tol(monkeypatc
     assert "| value |" in tradeoff.markdown(df)
     path = tradeoff.figure(df, "rayleigh_fraction", tmp_path / "f.png", "t")
     assert path.stat().st_size > 1000
+
+
+
+def test_seeds_compare_means_and_a_setting_is_within_tol_only_with_its_bound(monkeypatch, tmp_path):
+    """--seeds 3: each setting at the scene's seed and the replicate stride above it, in a folder per seed;
+    errors of the means, with 2 SE of the difference (sqrt((sd^2 + sd_ref^2) / 3)) added before the tol."""
+    from demdeck.sweep.studyfile import REPLICATE_SEED_STRIDE
+
+    seed0 = load_scene(STUDIES / "smoke.toml").scene.insertion.seed
+    stress = {0.05: [100.0, 101.0, 99.0], 0.1: [100.2, 100.3, 100.1], 0.2: [101.0, 99.0, 100.0]}
+    calls = []
+
+    def run_setting(scene, knob, value, engine, overrides, out):
+        k = next(int(o.split("=")[1]) - seed0 for o in overrides if o.startswith("insertion.seed="))
+        calls.append((value, k, out.name))
+        k //= REPLICATE_SEED_STRIDE
+        return {"knob": knob, "value": value, "status": "completed", "wall_s": 40.0 * 0.05 / value + k,
+                "steps": 100, "dt_s": 1e-8, "particles": 10, "stress_pa": stress[value][k], "strain": 0.3,
+                "packing_fraction": 0.6}
+
+    monkeypatch.setattr(tradeoff, "run_setting", run_setting)
+    df, best = tradeoff.run(STUDIES / "smoke.toml", "rayleigh_fraction", [0.2, 0.05, 0.1], "liggghts", tmp_path,
+                            tol=0.02, seeds=3)
+    assert sorted(calls) == sorted((v, REPLICATE_SEED_STRIDE * k, f"seed_{k}") for v in stress for k in range(3))
+    assert list(df["value"]) == [0.05, 0.1, 0.2] and (df["seeds"] == 3).all()
+    rows = df.set_index("value")
+    assert rows.loc[0.1, "stress_pa"] == pytest.approx(100.2) and rows.loc[0.1, "sd_stress_pa"] == pytest.approx(0.1)
+    assert rows.loc[0.1, "err_stress_pa"] == pytest.approx(0.002)
+    assert rows.loc[0.1, "se2_stress_pa"] == pytest.approx(2 * math.sqrt((0.01 + 1.0) / 3) / 100)
+    assert rows.loc[0.2, "wall_s"] == pytest.approx(11.0)                  # the median over the seeds
+    # 0.2 has the mean of 0.05 and its spread: its bound, 0 + 2 SE = 0.0163, is within 0.02
+    assert rows.loc[0.2, "max_err"] == pytest.approx(2 * math.sqrt((1.0 + 1.0) / 3) / 100)
+    assert best["value"] == 0.2
+    assert tradeoff.run(STUDIES / "smoke.toml", "rayleigh_fraction", [0.05, 0.1, 0.2], "liggghts", tmp_path,
+                        tol=0.01, seeds=3)[1] is None              # no bound resolves 1 %: the seeds' scatter
+    assert "| se2_stress_pa |" in tradeoff.markdown(df, tradeoff.KNOB_COLUMNS + tradeoff.SEED_COLUMNS)
+    assert tradeoff.figure(df, "rayleigh_fraction", tmp_path / "f.png", "t").stat().st_size > 1000
+
+
+def test_seeds_need_a_seed_to_vary(tmp_path):
+    from demdeck.errors import SceneError
+
+    with pytest.raises(SceneError, match="--seeds must be a whole number from 1 to 1000"):
+        tradeoff.replicate_seeds(STUDIES / "smoke.toml", [], 0)
+    placed = ['insertion={particles=[{position_m=[0.0, 0.0, 0.001], diameter_m=0.0005}]}']
+    with pytest.raises(SceneError, match="places its grains explicitly"):
+        tradeoff.replicate_seeds(STUDIES / "smoke.toml", placed, 2)
+    assert tradeoff.replicate_seeds(STUDIES / "smoke.toml", placed, 1) == [[]]
+
+
+@pytest.mark.engine
+@requires_liggghts
+def test_seeds_run_real_replicates(tmp_path, capsys):
+    """Two settings at two seeds on the tiny smoke scene: four real runs, each seed's pack its own."""
+    code = main(["tradeoff", str(STUDIES / "smoke.toml"), "--knob", "rayleigh_fraction", "--values", "0.1", "0.2",
+                 "--seeds", "2", "--tol", "5", "--out", str(tmp_path), *(a for o in TINY for a in ("--set", o))])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    table = pd.read_csv(tmp_path / "tradeoff_rayleigh_fraction.csv")
+    assert list(table["seeds"]) == [2, 2] and (table["status"] == "completed").all()
+    assert {"sd_strain", "se2_strain"} <= set(table.columns) and "error + 2 SE over 2 seeds" in out
+    assert (table["sd_stress_pa"] > 0).all()          # two packs, two platen stresses (the tiny stage's
+    # fixed steps make the travel, so the strain, follow the time step: hence the wide --tol)
+    packs = [(tmp_path / f"seed_{k}" / "rayleigh_fraction_0.2" / "post").glob("*") for k in (0, 1)]
+    assert all(any(p) for p in packs)
+    seeds = {json.loads((tmp_path / f"seed_{k}" / "rayleigh_fraction_0.2" / "scene.json").read_text())
+             ["scene"]["insertion"]["seed"] for k in (0, 1)}
+    seed0 = load_scene(STUDIES / "smoke.toml").scene.insertion.seed
+    assert seeds == {seed0, seed0 + 1000}
 
 
 def test_a_refused_setting_is_a_row_with_its_reason(tmp_path):

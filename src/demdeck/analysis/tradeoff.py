@@ -1,4 +1,4 @@
-"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening` or `--features`: speed versus accuracy, measured.
+"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening|density_scaling [--seeds N]` or `--features`: speed versus accuracy, measured.
 
 `--knob` runs one scene at several settings of a cost knob (the time step as a fraction of T_R, or the
 Young's modulus softening factor) and reports, per setting: wall time, steps, and the relative error of
@@ -8,6 +8,13 @@ accurate setting (the smallest fraction, or softening 1). Writes a table (CSV + 
 (error versus wall time) and names the cheapest setting within the tolerance. A setting demdeck refuses
 before it starts (e.g. a time step too long for a loaded pack) is a row with status `refused` and the
 reason.
+
+A change of any knob changes every trajectory, so one run per setting compares two packs that differ like
+two insertion seeds. `--seeds N` runs each setting at N replicate seeds (the scene's insertion seed + the
+sweeps' replicate stride x k) and compares means: each quantity is the mean over the seeds, `sd_` its
+sample standard deviation, `se2_` twice the standard error of the difference to the reference's mean
+(sqrt((sd^2 + sd_ref^2) / N), relative), and a setting is within the tolerance only if its error plus that
+bound is (the whole 95 % interval inside it); wall time and steps are the seeds' medians.
 
 `--features` measures what each optional feature costs and changes: the scene as given (the baseline)
 and, one at a time, variants with one feature switched on - rolling friction (contact.rolling_friction),
@@ -42,6 +49,8 @@ QUANTITIES = ("stress_pa", "strain", "packing_fraction")
 BASELINE = "baseline"
 KNOB_COLUMNS = ["value", "status", "wall_s", "steps", "stress_pa", "strain", "packing_fraction",
                 "err_stress_pa", "err_strain", "err_packing_fraction"]
+#: the columns --seeds adds: the replicates and each error's 95 % bound
+SEED_COLUMNS = ["seeds", "se2_stress_pa", "se2_strain", "se2_packing_fraction"]
 
 
 FEATURE_COLUMNS = ["variant", "setting", "status", "wall_s", "cost_ratio", "ratio_min", "ratio_max", "pairs",
@@ -116,25 +125,72 @@ def cheapest(df: pd.DataFrame, tol: float) -> dict | None:
     return within.sort_values("wall_s").iloc[0].to_dict() if not within.empty else None
 
 
+def replicate_seeds(scene_path: Path, overrides: list[str], seeds: int) -> list[list[str]]:
+    """The overrides of each of `seeds` replicates: none for one, else `insertion.seed` = the scene's seed +
+    REPLICATE_SEED_STRIDE x k, as a sweep's replicates (k = 0 is the scene's own seed)."""
+    from demdeck.sweep.studyfile import MAX_REPLICATES, REPLICATE_SEED_STRIDE
+
+    if not 1 <= seeds <= MAX_REPLICATES:
+        raise SceneError(f"--seeds must be a whole number from 1 to {MAX_REPLICATES} (got {seeds})")
+    if seeds == 1:
+        return [[]]
+    from demdeck.scene.load import load_scene
+
+    insertion = load_scene(Path(scene_path), list(overrides)).scene.insertion
+    if insertion.particles is not None:
+        raise SceneError("--seeds repeats each setting over insertion seeds, but the scene places its grains "
+                         "explicitly (insertion.particles or positions_file): there is no seed to vary")
+    return [[f"insertion.seed={insertion.seed + REPLICATE_SEED_STRIDE * k}"] for k in range(seeds)]
+
+
+def over_seeds(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per setting from its replicate runs: the quantities' means and sample sd (`sd_`), the median
+    wall time and steps, `seeds` the runs; a setting whose runs did not all complete is its first such run."""
+    import pandas as pd
+
+    rows = []
+    for _, g in runs.groupby("value", sort=True):
+        bad = g[g["status"] != "completed"]
+        row = (bad if len(bad) else g).iloc[0].to_dict() | {"seeds": len(g)}
+        if bad.empty:
+            row |= {"wall_s": g["wall_s"].median(), "steps": g["steps"].median()}
+            row |= {q: g[q].mean() for q in QUANTITIES} | {f"sd_{q}": g[q].std(ddof=1) for q in QUANTITIES}
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, out: Path,
-        overrides: list[str] = (), jobs: int = 1, tol: float = 0.01) -> tuple[pd.DataFrame, dict | None]:
+        overrides: list[str] = (), jobs: int = 1, tol: float = 0.01,
+        seeds: int = 1) -> tuple[pd.DataFrame, dict | None]:
     from concurrent.futures import ThreadPoolExecutor  # here: registering the command stays light
 
     values = sorted(values or KNOBS[knob][1])
     out = Path(out)
+    replicas = replicate_seeds(Path(scene_path), list(overrides), seeds)
+    tasks = [(v, k, seed) for v in values for k, seed in enumerate(replicas)]
+
+    def one(task):
+        v, k, seed = task
+        where = out if len(replicas) == 1 else out / f"seed_{k}"
+        return run_setting(Path(scene_path), knob, v, engine, [*overrides, *seed], where)
+
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        rows = list(pool.map(lambda v: run_setting(Path(scene_path), knob, v, engine, list(overrides), out),
-                             values))
+        rows = list(pool.map(one, tasks))
     import pandas as pd
 
-    df = pd.DataFrame(rows).sort_values("value").reset_index(drop=True)
+    df = pd.DataFrame(rows)
+    df = (over_seeds(df) if len(replicas) > 1 else df).sort_values("value").reset_index(drop=True)
     ok = df[df["status"] == "completed"]
     if ok.empty:
         return df, None
     ref = ok.iloc[0]                                   # the most accurate: smallest fraction / softening
     for q in QUANTITIES:
         df[f"err_{q}"] = (df[q] - ref[q]).abs() / abs(ref[q]) if q in df else math.nan
-    df["max_err"] = df[[f"err_{q}" for q in QUANTITIES]].max(axis=1)
+        if len(replicas) > 1:
+            df[f"se2_{q}"] = 2 * ((df[f"sd_{q}"] ** 2 + ref[f"sd_{q}"] ** 2) / len(replicas)) ** 0.5 / abs(ref[q])
+    # with seeds: the upper end of each error's 95 % interval, so that "within tol" is resolved
+    df["max_err"] = pd.concat([df[f"err_{q}"] + (df[f"se2_{q}"] if len(replicas) > 1 else 0)
+                               for q in QUANTITIES], axis=1).max(axis=1)
     return df, cheapest(df, tol)
 
 
@@ -201,9 +257,15 @@ def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
     fig, ax = _pyplot().subplots(figsize=(6, 4))
     ok = df[df["status"] == "completed"].iloc[1:]      # the reference has no error
     for q in QUANTITIES:
-        ax.loglog(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), "o-", label=q)
+        if f"se2_{q}" in ok:                            # --seeds: each error with its 95 % bound above it
+            ax.errorbar(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), yerr=[ok[f"err_{q}"] * 0, ok[f"se2_{q}"]],
+                        fmt="o-", capsize=3, label=f"{q} (+2 SE)")
+        else:
+            ax.loglog(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), "o-", label=q)
         for _, r in ok.iterrows():
             ax.annotate(f"{r['value']:g}", (r["wall_s"], max(r[f"err_{q}"], 1e-6)), fontsize=7)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("relative error vs the most accurate setting")
     ax.set_title(title, fontsize=9)

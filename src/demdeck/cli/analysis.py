@@ -16,6 +16,7 @@ from demdeck.analysis.tradeoff import (
     QUANTITIES,
     REPEAT,
     ROLLING_FRICTION,
+    SEED_COLUMNS,
     _write,
     feature_variants,
     features_figure,
@@ -57,23 +58,25 @@ def cmd_tradeoff(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.features:
         return _cmd_features(args, out)
-    df, best = run(args.study, args.knob, args.values, args.engine, out, args.overrides, args.jobs, args.tol)
-    _write(df, out, args.knob, KNOB_COLUMNS)
+    df, best = run(args.study, args.knob, args.values, args.engine, out, args.overrides, args.jobs, args.tol,
+                   args.seeds)
+    _write(df, out, args.knob, KNOB_COLUMNS + (SEED_COLUMNS if args.seeds > 1 else []))
     if (df["status"] == "completed").any():
         fig = figure(df, args.knob, out / f"tradeoff_{args.knob}.png", f"{Path(args.study).stem}: {args.knob}")
         print(f"\nfigure: {fig}")
+    bound = f" (error + 2 SE over {args.seeds} seeds)" if args.seeds > 1 else ""
     if best is None:
-        print(f"no setting is within {args.tol:g} of the most accurate one")
+        print(f"no setting is within {args.tol:g} of the most accurate one{bound}")
         return 1
     print(f"cheapest within {args.tol:g}: {args.knob} = {best['value']:g} ({best['wall_s']:.3g} s, "
-          f"{int(best['steps'])} steps, max error {best['max_err']:.3g})")
+          f"{int(best['steps'])} steps, max error {best['max_err']:.3g}{bound})")
     return 0
 
 
 def _cmd_features(args, out: Path) -> int:
-    if args.values is not None or args.jobs != 1:
-        raise DemError("--features runs one setting at a time on the scene as given: --values and --jobs "
-                       "belong to --knob")
+    if args.values is not None or args.jobs != 1 or args.seeds != 1:
+        raise DemError("--features runs one setting at a time on the scene as given: --values, --jobs and "
+                       "--seeds belong to --knob")
     variants = feature_variants(args.rolling_friction, args.cohesion, tuple(args.dump_every))
     df = run_features(args.study, variants, args.engine, out, args.overrides, args.repeat)
     _write(df, out, "features", FEATURE_COLUMNS)
@@ -101,6 +104,9 @@ def _add_tradeoff(sub) -> None:
     p.add_argument("--engine", default="liggghts")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--jobs", type=int, default=1, help="--knob settings run at once (wall times compete if > 1)")
+    p.add_argument("--seeds", type=int, default=1, metavar="N",
+                   help="--knob: run each setting at N replicate insertion seeds and compare means, each error "
+                        "with twice its standard error (default 1: one run per setting)")
     p.add_argument("--out", type=Path, default=Path("runs/tradeoff"))
     f = p.add_argument_group("--features")
     f.add_argument("--rolling-friction", type=float, default=ROLLING_FRICTION,
