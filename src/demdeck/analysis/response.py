@@ -73,7 +73,9 @@ RESPONSE_SCHEMA: dict[str, str] = {
     "strain_increment": "strain minus the previous loading stage's strain (the first: strain itself).",
     "jammed_gap_m": "The gap where the averaged platen stress first reached JAMMED_STRESS_FRACTION of the "
                     "first loading stage's target after radius growth (insertion method \"grow\"), m: "
-                    "linear in the stress between the two output steps around it.",
+                    "linear in the stress between the two output steps around it. Taken while the platen "
+                    "still crosses loose grains at its top speed (not quasi-static), so it moves with the "
+                    "approach: vel_max and density scaling (docs/tradeoff.md \"Density scaling\").",
     "coordination_number": "Mean contacts per grain over grains with at least RATTLER_CONTACTS contacts; "
                            "grain-grain contacts (centre distance < r_i + r_j) and grain-wall contacts "
                            "(distance to a platen or side plane < r) both count.",

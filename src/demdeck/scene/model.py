@@ -103,7 +103,9 @@ class MaterialSpec(Model):
     #: grain density is multiplied by this factor (1 = real density), a speed knob of quasi-static runs:
     #: the Rayleigh time and the time step grow as sqrt(density_scaling); inertia grows with it, so the
     #: inertial number I = strain rate x d x sqrt(rho_scaled / P) must stay quasi-static (physics
-    #: INERTIAL_NUMBER_LIMIT). Not in the scene id while 1.
+    #: INERTIAL_NUMBER_LIMIT). It leaves the held gaps, porosity and stress alone but raises the jammed gap,
+    #: the strain's origin, taken during the inertial approach (docs/tradeoff.md "Density scaling": +19 %
+    #: strain at 2000 psi at 2). Not in the scene id while 1.
     density_scaling: Annotated[float, _bounded(1.0, 1e6, ""), Field(exclude_if=lambda v: v == 1.0)] = 1.0
 
 
