@@ -1,26 +1,31 @@
 """Time to answer (issue 13): engine seconds of the shipped proppant scene and of the 3 x 3 sweep against
 studies/proppant_compression_reference.toml (today's settings before issue 13: random insertion at 0.35,
 fixed stage durations, no density scaling), paired runs A, B, A, B, with the answer's differences per
-loading stage (plateau stress, porosity_core, strain), and both against a converged reference C: the
-reference file at 0.05 T_R with the 4000 and 6000 psi stages twice as long (one run, several minutes), and
-D, the shipped file converged the same way (its grown start, C's time step and fixed stage lengths).
+loading stage (plateau stress, porosity_core, strain), and both against converged references: C, the
+reference file at 0.05 T_R with the 4000 and 6000 psi stages twice as long (several minutes a run), and D,
+the shipped file converged the same way (its grown start, C's time step and fixed stage lengths).
 
-Pair k runs both files at the k-th replicate seed (the file's own insertion seed, then the sweep's replicate
-stride above it): a pack of ~1,250 grains answers each seed differently (its strain by several per cent, as
-its loose approach amplifies any change like a new seed), so the answers are compared as the pairs' means
-with their spread, and C's single run is one more replicate, not an exact target.
+Run k of each (A, B, C, D) is at the k-th replicate seed (the file's own insertion seed, then the sweep's
+replicate stride above it): a pack of ~1,250 grains answers each seed differently (its strain by several
+per cent: any change of time step or stage length changes every trajectory like a new seed), so answers are
+compared as means over the seeds, each difference with twice its standard error (the seeds' sd over sqrt(n)
+of both sides), and a verdict against the issue's aim: within it (the whole +-2 SE interval inside the
+aim), outside it (the interval outside), or not resolved by n seeds.
 
-`python -m bench time_to_answer` (proppant pairs and C), `BENCH_SWEEP=1` adds the two 3 x 3 sweeps (several
-minutes each), `BENCH_REPEATS=N` sets the pairs (default 3).
+`python -m bench time_to_answer` (the timed A, B pairs one at a time, then C and D two at a time),
+`BENCH_SWEEP=1` adds the two 3 x 3 sweeps (several minutes each), `BENCH_REPEATS=N` sets the seeds
+(default 3).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import tempfile
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pandas as pd
@@ -68,14 +73,35 @@ def _spread(frames: list[pd.DataFrame], col: str, scale: float = 1.0) -> tuple[p
     return both.mean(axis=1), (both.std(axis=1, ddof=1) if len(frames) > 1 else both.mean(axis=1) * 0)
 
 
+#: the issue's aim for the shipped settings against the converged reference, per quantity: (column, scale
+#: to the table's unit, format, relative or absolute difference, aim)
+QUANTITIES = (("held_stress_pa", 1e-6, "{:.3f}", "rel", 0.01), ("porosity_core", 1.0, "{:.4f}", "abs", 0.005),
+              ("strain", 1.0, "{:.4f}", "rel", 0.03))
+
+
+def compare(x: tuple[pd.Series, pd.Series], y: tuple[pd.Series, pd.Series], n: int, stage: str, diff: str,
+            aim: float | None = None) -> str:
+    """Mean x minus mean y at `stage` (relative to y for diff "rel") with twice its standard error
+    (sqrt(sd_x^2/n + sd_y^2/n)), and against `aim`: within (the whole interval), outside, or not resolved."""
+    (mx, sx), (my, sy) = (x[0][stage], x[1][stage]), (y[0][stage], y[1][stage])
+    d, se2 = mx - my, 2.0 * math.sqrt((sx * sx + sy * sy) / n)
+    if diff == "rel":
+        d, se2 = d / my, se2 / abs(my)
+    text = f"{100 * d:+.2f} ± {100 * se2:.2f} %" if diff == "rel" else f"{d:+.4f} ± {se2:.4f}"
+    if aim is None:
+        return text
+    verdict = "within" if abs(d) + se2 <= aim else "outside" if abs(d) - se2 > aim else "not resolved"
+    return f"{text} ({verdict})"
+
+
 def main() -> None:
     repeats = int(os.environ.get("BENCH_REPEATS", "3"))
     seed0 = tomllib.loads(SHIPPED.read_text())["insertion"]["seed"]
+    seeds = [[f"insertion.seed={seed0 + REPLICATE_SEED_STRIDE * k}"] for k in range(repeats)]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         ta, tb, ra, rb, res_b = [], [], [], [], []
-        for k in range(repeats):
-            seed = [f"insertion.seed={seed0 + REPLICATE_SEED_STRIDE * k}"]
+        for k, seed in enumerate(seeds):
             s, r, _ = _run(REFERENCE, tmp / f"a{k}", seed)
             ta.append(s)
             ra.append(r)
@@ -83,23 +109,22 @@ def main() -> None:
             tb.append(s)
             rb.append(r)
             res_b.append(res)
-        tc, rc, _ = _run(REFERENCE, tmp / "c", CONVERGED)
-        td, rd, _ = _run(SHIPPED, tmp / "d", CONVERGED_SHIPPED)
-        rc, rd = rc.set_index("stage"), rd.set_index("stage")
+        sweep = None
+        if os.environ.get("BENCH_SWEEP"):          # timed: before the converged runs, on an otherwise idle machine
+            sweep = _sweep(REFERENCE, tmp / "sweep_a", tmp), _sweep(SHIPPED, tmp / "sweep_b", tmp)
+        jobs = [(REFERENCE, tmp / f"c{k}", CONVERGED + seed) for k, seed in enumerate(seeds)] \
+            + [(SHIPPED, tmp / f"d{k}", CONVERGED_SHIPPED + seed) for k, seed in enumerate(seeds)]
+        with ThreadPoolExecutor(max_workers=2) as pool:   # untimed comparisons: two at a time
+            done = list(pool.map(lambda job: _run(*job), jobs))
+        tc, rc = [x[0] for x in done[:repeats]], [x[1] for x in done[:repeats]]
+        td, rd = [x[0] for x in done[repeats:]], [x[1] for x in done[repeats:]]
         rows = []
-        for col, scale, fmt, diff in (("held_stress_pa", 1e-6, "{:.3f}", "rel"), ("porosity_core", 1.0, "{:.4f}", "abs"),
-                                      ("strain", 1.0, "{:.4f}", "rel")):
-            (ma_, sa_), (mb_, sb_) = _spread(ra, col, scale), _spread(rb, col, scale)
-
-            def minus(x: float, y: float) -> str:
-                return f"{100 * (x / y - 1):+.2f} %" if diff == "rel" else f"{x - y:+.4f}"
-
-            for stage in mb_.index:
-                c, dd = rc.loc[stage, col] * scale, rd.loc[stage, col] * scale
-                sd = (f"{100 * sb_[stage] / mb_[stage]:.2f} %" if diff == "rel" else f"{sb_[stage]:.4f}")
-                rows.append([col, stage, f"{fmt.format(ma_[stage])} ± {fmt.format(sa_[stage])}",
-                             f"{fmt.format(mb_[stage])} ± {fmt.format(sb_[stage])}", fmt.format(c), fmt.format(dd),
-                             minus(mb_[stage], c), minus(mb_[stage], dd), minus(ma_[stage], c), sd])
+        for col, scale, fmt, diff, aim in QUANTITIES:
+            a, b, c, dd = (_spread(r, col, scale) for r in (ra, rb, rc, rd))
+            for stage in b[0].index:
+                rows.append([col, stage, *(f"{fmt.format(m[stage])} ± {fmt.format(sd[stage])}" for m, sd in (a, b, c, dd)),
+                             compare(b, c, repeats, stage, diff, aim), compare(b, dd, repeats, stage, diff, aim),
+                             compare(a, c, repeats, stage, diff), compare(dd, c, repeats, stage, diff)])
         inum = _spread(rb, "inertial_number")[0]
         ma, mb = statistics.median(ta), statistics.median(tb)
         steps = ", ".join(str(r["steps_completed"]) for r in res_b)
@@ -109,34 +134,37 @@ def main() -> None:
             "",
             f"The proppant scene, reference (A: `{REFERENCE.relative_to(ROOT)}`, random insertion at 0.35, fixed "
             f"stage durations) against shipped (B: `{SHIPPED.relative_to(ROOT)}`, grown dense start, stages that "
-            f"end when the servo has settled), {repeats} pair(s) A, B, pair k at the k-th replicate seed: engine "
-            f"seconds (result.json `wall_s`) A {', '.join(f'{x:.1f}' for x in ta)}, B "
+            f"end when the servo has settled), {repeats} pair(s) A, B run one at a time, pair k at the k-th "
+            f"replicate seed: engine seconds (result.json `wall_s`) A {', '.join(f'{x:.1f}' for x in ta)}, B "
             f"{', '.join(f'{x:.1f}' for x in tb)}; median A {ma:.1f} s, B {mb:.1f} s: **{ma / mb:.2f}x** fewer "
             f"engine seconds (median of the pairs' ratios {statistics.median(a / b for a, b in zip(ta, tb)):.2f}x). "
             f"B ran {steps} steps (caps {res_b[0]['total_steps']}); growth left at most {100 * growth:.2f} % of "
             f"the first target on the platen; B's inertial number per stage "
-            f"{' / '.join(f'{x:.2g}' for x in inum)}. C, the converged reference (the reference file at its own "
-            f"seed at 0.05 T_R, its 4000 and 6000 psi stages twice as long), took {tc:.0f} s, {tc / mb:.1f}x B; "
-            f"D, the shipped file converged the same way (its grown start; C's time step and C's fixed stage "
-            f"lengths instead of settled stages), {td:.0f} s. The issue's aim for B against the converged "
-            f"reference: held stress within 1 %, porosity_core within 0.005, strain within 3 %.",
+            f"{' / '.join(f'{x:.2g}' for x in inum)}. The converged references, each at the same {repeats} seeds: "
+            f"C, the reference file at 0.05 T_R with its 4000 and 6000 psi stages twice as long, and D, the "
+            f"shipped file converged the same way (its grown start; C's time step and C's fixed stage lengths "
+            f"instead of settled stages); run two at a time, C took a median {statistics.median(tc):.0f} s and D "
+            f"{statistics.median(td):.0f} s of engine time, {statistics.median(tc) / mb:.0f}x and "
+            f"{statistics.median(td) / mb:.0f}x B. The issue's aim for B against a converged reference: held "
+            f"stress within 1 %, porosity_core within 0.005, strain within 3 %.",
             "",
-            markdown_table(["quantity", "stage", f"A: mean ± sd of {repeats}", f"B: mean ± sd of {repeats}", "C", "D",
-                            "B mean - C", "B mean - D", "A mean - C", "B's replicate sd"], rows),
+            markdown_table(["quantity", "stage", *(f"{x}: mean ± sd of {repeats}" for x in "ABCD"),
+                            "B - C ± 2 SE (aim)", "B - D ± 2 SE (aim)", "A - C ± 2 SE", "D - C ± 2 SE"], rows),
             "",
-            "Strain is measured from the jammed gap (where the platen stress first reaches 10 % of the first "
-            "target, interpolated between output steps). B's replicate spread is the resolution of a one-run "
-            "comparison at this pack size: a difference to C or D smaller than about two of B's sd is not "
-            "resolved by one converged run. A - C is what the reference file's own time step costs (same "
-            "preparation), B - D what the shipped settings cost on the shipped preparation, and D - C what "
-            "the preparation (grown against poured and crashed into) changes.",
+            "Means over the seeds; each difference with twice its standard error (both sides' seed sd over "
+            f"sqrt({repeats})), and the verdict against the aim: within (the whole interval inside the aim), "
+            "outside, or not resolved by these seeds. Strain is measured from the jammed gap (where the platen "
+            "stress first reaches 10 % of the first target, interpolated between output steps). B - C is the "
+            "issue's comparison; B - D what the shipped settings (0.2 T_R, settled stages) cost on the shipped "
+            "preparation; A - C what the reference file's own time step costs; D - C what the preparation "
+            "(grown against poured and crashed into) changes.",
         ]
-        if os.environ.get("BENCH_SWEEP"):
-            sa = _sweep(REFERENCE, tmp / "sweep_a", tmp)
-            sb = _sweep(SHIPPED, tmp / "sweep_b", tmp)
-            body += ["", f"The 3 x 3 sweep (studies/proppant_sweep.toml on each base): engine seconds of all "
-                         f"cases, reference {sa:.0f} s, shipped {sb:.0f} s: {sa / sb:.2f}x."]
-    write_section("time_to_answer", "\n".join(body), "python -m bench time_to_answer")
+        if sweep is not None:
+            body += ["", f"The 3 x 3 sweep (studies/proppant_sweep.toml on each base, 2 workers, before the converged "
+                         f"runs): engine seconds of all cases, reference {sweep[0]:.0f} s, shipped {sweep[1]:.0f} s: "
+                         f"{sweep[0] / sweep[1]:.2f}x."]
+    write_section("time_to_answer", "\n".join(body), "BENCH_SWEEP=1 python -m bench time_to_answer"
+                  if sweep is not None else "python -m bench time_to_answer")
 
 
 if __name__ == "__main__":
