@@ -539,6 +539,20 @@ def stage_target_warnings(scene: Scene) -> list[str]:
     return out
 
 
+
+def density_scaling_warnings(scene: Scene) -> list[str]:
+    """Density scaling on a servo-loaded scene: the response table's strain is measured from the jammed gap,
+    taken while the platen still crosses loose grains at its top speed, so its origin moves with the grains'
+    inertia (docs/tradeoff.md "Density scaling", three seeds of the proppant scene). A warning only."""
+    ds = scene.material.density_scaling
+    if ds == 1.0 or scene.walls.servo is None or not any(s.target_stress_pa is not None for s in scene.stages):
+        return []
+    return [f"material.density_scaling = {ds:g}: the strain since jamming is measured from a gap taken in the "
+            f"platen's approach, which rises with the grains' inertia (the proppant scene at 2: +19 % strain at "
+            f"2000 psi, while held stress, gaps and porosity stayed within their seed scatter; docs/tradeoff.md "
+            f"\"Density scaling\"): compare strains only between runs at the same density scaling"]
+
+
 # ---------------------------------------------------------------- pack response (closed forms)
 #: 1 darcy in m^2 (API: 9.869233e-13 m^2)
 DARCY_M2 = 9.869233e-13

@@ -151,3 +151,18 @@ def test_density_scaling_lengthens_the_step_and_is_refused_past_the_quasi_static
     assert physics.timestep(scaled)[0] == pytest.approx(2 * physics.timestep(base)[0])
     heavy = load_scene(STUDIES / "proppant_compression.toml", overrides=["material.density_scaling=16"]).scene
     assert any("inertial number" in p for p in physics.stability_problems(heavy))
+
+
+def test_density_scaling_warns_that_the_strain_origin_moves(tmp_path):
+    """Measured at three seeds (docs/tradeoff.md): density scaling 2 raises the jammed gap, the strain's
+    origin, by 15 um; render and estimate say so, for a servo-loaded scene only, and still write the deck."""
+    assert physics.density_scaling_warnings(load_scene(STUDIES / "proppant_compression.toml").scene) == []
+    unloaded = load_scene(SMOKE, overrides=["material.density_scaling=2", 'stages=[{name="fill", steps=100}]']).scene
+    assert physics.density_scaling_warnings(unloaded) == []
+    ren = run_cli("render", STUDIES / "proppant_compression.toml", "--set", "material.density_scaling=2", "--out",
+                  tmp_path / "r", check=True)
+    assert "warning: material.density_scaling = 2: " in ren.stderr and "compare strains only" in ren.stderr
+    assert (tmp_path / "r" / "in.deck").is_file()
+    est = run_cli("estimate", STUDIES / "proppant_compression.toml", "--set", "material.density_scaling=2",
+                  check=True)
+    assert est.stderr.count("warning: material.density_scaling") == 1

@@ -46,15 +46,16 @@ def _prepare(args):
     if getattr(args, "allow_long", False):
         overrides.append("allow_long_run=true")
     loaded = load_scene(args.scene, overrides)
-    _warn_stages(loaded.scene)
+    _warn_scene(loaded.scene)
     return prepare(loaded, args.engine)
 
 
-def _warn_stages(scene) -> None:
-    """Stage names that promise a psi target the stage does not hold (a warning; the scene stays valid)."""
-    from demdeck.physics import stage_target_warnings
+def _warn_scene(scene) -> None:
+    """Stage names that promise a psi target the stage does not hold, density scaling that moves the
+    strain's origin (warnings; the scene stays valid)."""
+    from demdeck.physics import density_scaling_warnings, stage_target_warnings
 
-    for w in stage_target_warnings(scene):
+    for w in stage_target_warnings(scene) + density_scaling_warnings(scene):
         print(f"demdeck: warning: {w}", file=sys.stderr)
 
 
@@ -82,7 +83,7 @@ def cmd_estimate(args) -> int:
 
     loaded = load_scene(args.scene, args.overrides)
     get(args.engine)
-    _warn_stages(loaded.scene)
+    _warn_scene(loaded.scene)
     model = load_model(args.engine)
     est = estimate(loaded.scene, model)
     from demdeck.cost import insertion_forecast, insertion_problems
