@@ -166,3 +166,26 @@ def test_density_scaling_warns_that_the_strain_origin_moves(tmp_path):
     est = run_cli("estimate", STUDIES / "proppant_compression.toml", "--set", "material.density_scaling=2",
                   check=True)
     assert est.stderr.count("warning: material.density_scaling") == 1
+
+
+def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):
+    """Settling stages end long before their caps (the proppant scene: ~42k of 215k steps), so the progress
+    line counts against the estimate's prediction, and past it shows the step without a time left."""
+    from demdeck.engines import runner_for
+    from demdeck.engines.prepare import prepare
+    from demdeck.run.process import _Progress, begin
+    from demdeck.run.rundir import write_run_dir
+
+    prepared = prepare(load_scene(STUDIES / "proppant_compression.toml"), "liggghts")
+    run_dir = write_run_dir(prepared, tmp_path / "run")
+    _, total, _, prog = begin(runner_for("liggghts"), run_dir, prepared, 1, False)
+    assert prog.expect == prepared.estimate.steps < total == prepared.estimate.cap_steps == prog.total
+    prog.step = prog.expect // 2
+    line = prog.line(prog.t0 + 10.0)
+    assert f"/~{prog.expect} ( 50.0 %) 10 s, 10 s left" in line
+    prog.step = prog.expect + 5
+    assert prog.line(prog.t0 + 30.0) == (f"step {prog.expect + 5}, past the ~{prog.expect} predicted "
+                                         f"(caps {total}), 30 s")
+    fixed = _Progress(1000, False)                       # fixed-length stages: the total is the answer's
+    fixed.step = 250
+    assert fixed.line(fixed.t0 + 5.0).startswith("step  250/1000 ( 25.0 %) 5 s, 15 s left")

@@ -74,20 +74,32 @@ def diagnose(text: str) -> str | None:
 
 
 class _Progress:
-    def __init__(self, total: int, enabled: bool):
+    """The progress line on stderr: the step against the steps the estimate predicted (stages that end
+    when settled stop long before their caps: against the caps a finished run of the proppant scene read
+    20 %), the elapsed seconds and the time left; past the prediction (a slow settle, crush rounds) the
+    step against it, without a time left."""
+
+    def __init__(self, total: int, enabled: bool, predicted: int | None = None):
         self.total, self.enabled, self.step, self.t0 = max(total, 1), enabled, 0, time.monotonic()
+        self.expect = max(predicted, 1) if predicted else self.total
+        self.mark = "~" if self.expect != self.total else ""
         self._last = 0.0
+
+    def line(self, now: float) -> str:
+        el = now - self.t0
+        if self.step > self.expect:
+            return f"step {self.step}, past the {self.mark}{self.expect} predicted (caps {self.total}), {el:.0f} s"
+        frac = self.step / self.expect
+        eta = f", {el / frac - el:.0f} s left" if frac > 0.02 else ""
+        return (f"step {self.step:>{len(str(self.expect))}}/{self.mark}{self.expect} ({100 * frac:5.1f} %) "
+                f"{el:.0f} s{eta}")
 
     def update(self, step: int) -> None:
         self.step = max(self.step, step)
         now = time.monotonic()
         if self.enabled and now - self._last > 0.2:
             self._last = now
-            frac = min(self.step / self.total, 1.0)
-            el = now - self.t0
-            eta = f", {el / frac - el:.0f} s left" if frac > 0.02 else ""
-            sys.stderr.write(f"\r  step {self.step:>{len(str(self.total))}}/{self.total} "
-                             f"({100 * frac:5.1f} %) {el:.0f} s{eta}   ")
+            sys.stderr.write(f"\r  {self.line(now)}   ")
             sys.stderr.flush()
 
     def close(self) -> None:
@@ -101,7 +113,9 @@ def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | N
     manifest = load_manifest(run_dir)
     total = manifest.total_steps
     grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
-    prog = _Progress(total, sys.stderr.isatty() if progress is None else progress)
+    est = prepared.estimate
+    predicted = est.steps if est is not None and 0 < est.steps < total else None   # stages that settle
+    prog = _Progress(total, sys.stderr.isatty() if progress is None else progress, predicted)
     return manifest, total, runner.profile(run_dir, np, grid), prog
 
 
