@@ -57,7 +57,8 @@ def test_seeds_compare_means_and_a_setting_is_within_tol_only_with_its_bound(mon
         calls.append((value, k, out.name))
         k //= REPLICATE_SEED_STRIDE
         return {"knob": knob, "value": value, "status": "completed", "wall_s": 40.0 * 0.05 / value + k,
-                "steps": 100, "dt_s": 1e-8, "particles": 10, "stress_pa": stress[value][k], "strain": 0.3,
+                "steps": 100, "steps_completed": 50 + 10 * k, "dt_s": 1e-8, "particles": 10,
+                "stress_pa": stress[value][k], "strain": 0.3,
                 "packing_fraction": 0.6}
 
     monkeypatch.setattr(tradeoff, "run_setting", run_setting)
@@ -70,6 +71,7 @@ def test_seeds_compare_means_and_a_setting_is_within_tol_only_with_its_bound(mon
     assert rows.loc[0.1, "err_stress_pa"] == pytest.approx(0.002)
     assert rows.loc[0.1, "se2_stress_pa"] == pytest.approx(2 * math.sqrt((0.01 + 1.0) / 3) / 100)
     assert rows.loc[0.2, "wall_s"] == pytest.approx(11.0)                  # the median over the seeds
+    assert rows.loc[0.2, "steps_completed"] == 60
     # 0.2 has the mean of 0.05 and its spread: its bound, 0 + 2 SE = 0.0163, is within 0.02
     assert rows.loc[0.2, "max_err"] == pytest.approx(2 * math.sqrt((1.0 + 1.0) / 3) / 100)
     assert best["value"] == 0.2

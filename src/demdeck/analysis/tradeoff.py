@@ -145,7 +145,8 @@ def replicate_seeds(scene_path: Path, overrides: list[str], seeds: int) -> list[
 
 def over_seeds(runs: pd.DataFrame) -> pd.DataFrame:
     """One row per setting from its replicate runs: the quantities' means and sample sd (`sd_`), the median
-    wall time and steps, `seeds` the runs; a setting whose runs did not all complete is its first such run."""
+    wall time, planned and completed steps, `seeds` the runs; a setting whose runs did not all complete is
+    its first such run."""
     import pandas as pd
 
     rows = []
@@ -153,7 +154,7 @@ def over_seeds(runs: pd.DataFrame) -> pd.DataFrame:
         bad = g[g["status"] != "completed"]
         row = (bad if len(bad) else g).iloc[0].to_dict() | {"seeds": len(g)}
         if bad.empty:
-            row |= {"wall_s": g["wall_s"].median(), "steps": g["steps"].median()}
+            row |= {c: g[c].median() for c in ("wall_s", "steps", "steps_completed") if c in g}
             row |= {q: g[q].mean() for q in QUANTITIES} | {f"sd_{q}": g[q].std(ddof=1) for q in QUANTITIES}
         rows.append(row)
     return pd.DataFrame(rows)
