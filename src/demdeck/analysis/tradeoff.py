@@ -267,6 +267,10 @@ def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
             ax.annotate(f"{r['value']:g}", (r["wall_s"], max(r[f"err_{q}"], 1e-6)), fontsize=7)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    from matplotlib.ticker import FormatStrFormatter
+
+    for fmt in (ax.xaxis.set_major_formatter, ax.xaxis.set_minor_formatter):   # seconds, not 6.1x10^0
+        fmt(FormatStrFormatter("%g"))
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("relative error vs the most accurate setting")
     ax.set_title(title, fontsize=9)
