@@ -44,6 +44,7 @@ studies/smoke.toml; tests/test_faults.py re-checks them against the real files),
 | wall STL, ASCII (`%g` coordinates)             | 47 + 170 per triangle                           |
 | averages file (`fix ave/time`), per row        | 8 + 7 per value (header 60 + 17 per value)      |
 | log + screen, per thermo row and per `run`      | 2 x 55 (fixed 9 KB); 2.1 kB per `run` (a settling stage runs one per output interval) |
+| checkpoints (`restart N a b`, binary)           | 500 per grain, 2 files (1 if the run ends before the second) |
 
 LAMMPS backend: no VTK or STL dump (not written); particles as text (`dump custom`, `%.15g`): 200 +
 290 per particle, every number at full length: an upper bound (the smoke run writes 0.55-0.65 of it,
@@ -77,6 +78,10 @@ STL_HEADER, STL_PER_TRIANGLE = 47, 170
 AVERAGES_HEADER, AVERAGES_HEADER_PER_VALUE, AVERAGES_ROW, AVERAGES_PER_VALUE = 60, 17, 8, 7
 LOG_FIXED, LOG_PER_ROW, LOG_PER_RUN = 9000, 110, 2100
 LAMMPS_DUMP_HEADER, LAMMPS_DUMP_PER_PARTICLE = 200, 290
+#: one checkpoint (binary restart file), per grain with its contact history: LIGGGHTS 3.8 wrote 488-491 B
+#: on the smoke scene (143 grains) and 495 B on the proppant pack (1247), the LAMMPS wheel 367-442 B on the
+#: smoke scene (134); the header is below the spread
+CHECKPOINT_PER_PARTICLE = 500
 
 #: Default cost of one particle-step of a dense Hertz pack with mesh walls on one core of a machine
 #: like the CI's (LIGGGHTS 3.8, docs/engines.md: 4.27 M particle-steps/s for a settled 5k bed).
@@ -369,6 +374,10 @@ def output_bytes(scene, meshes=None, engine: str = "liggghts") -> OutputBudget:
         checks = 1 + sum(1 + (physics.CRUSH_ROUNDS_PREDICTED if st.target_stress_pa is not None else 0)
                          for st in scene.stages)
         items.append(("crush checks", 2 * checks, checks * (LAMMPS_DUMP_HEADER + CRUSH_CHECK_PER_PARTICLE * n_particles)))
+    every = out.checkpoint_every_steps
+    n = min(2, total // every) if every else 0      # two files written in turn (`restart N a b`)
+    if n:
+        items.append(("checkpoints", n, n * CHECKPOINT_PER_PARTICLE * n_particles))
     values = 3 * len(tris) + (3 if servo is not None else 0)
     rows = total // out.every_steps
     if values:

@@ -492,7 +492,8 @@ def test_budget_matches_what_the_engine_wrote(reference):
     real = {"mesh VTK": sum(p.stat().st_size for p in post.glob("mesh_*.vtk")),
             "wall STL": sum(p.stat().st_size for p in post.glob("wall_*.stl")),
             "averages": (post / "wall_forces.txt").stat().st_size,
-            "log and screen": (out / "log.liggghts").stat().st_size + (out / "screen.txt").stat().st_size}
+            "log and screen": (out / "log.liggghts").stat().st_size + (out / "screen.txt").stat().st_size,
+            "checkpoints": sum(p.stat().st_size for p in post.glob("checkpoint.[ab]"))}
     for k, v in real.items():
         assert abs(est[k] - v) <= 0.35 * v, (k, est[k], v)
 
@@ -511,7 +512,8 @@ def test_lammps_dump_budget_is_an_upper_bound_of_what_the_engine_wrote(tmp_path)
     assert proc.returncode == 0, proc.stderr
     real = {"particle dumps": sum(p.stat().st_size for p in (out / "post").glob("particles_*.txt")),
             "trajectory": (out / "post/trajectory.txt").stat().st_size,
-            "averages": (out / "post/wall_forces.txt").stat().st_size}
+            "averages": (out / "post/wall_forces.txt").stat().st_size,
+            "checkpoints": sum(p.stat().st_size for p in (out / "post").glob("checkpoint.[ab]"))}
     for k, v in real.items():
         assert 0.5 * est[k] <= v <= est[k] * (1.35 if k == "averages" else 1.0), (k, est[k], v)
 

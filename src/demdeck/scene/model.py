@@ -383,6 +383,12 @@ class OutputsSpec(Model):
     #: "Checkpoints and resume").
     restart_every_steps: Annotated[int, _int_bounded(0, 10**9)] = DEFAULT_RESTART_EVERY_STEPS
 
+    @property
+    def checkpoint_every_steps(self) -> int:
+        """The decks' checkpoint interval: restart_every_steps rounded up to whole output intervals (a
+        thermo row then proves a checkpoint whole); 0 = none."""
+        return -(-self.restart_every_steps // self.every_steps) * self.every_steps
+
 
 #: 2 lb/ft^2 in kg/m^2 (0.45359237 kg/lb, 0.09290304 m^2/ft^2): the areal proppant concentration at
 #: which API RP 19D / ISO 13503-5 conductivity tests report the pack width and k.w

@@ -314,7 +314,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
         state += [Word("servo_Fold")] if servo.kd > 0 else []
     checkpoints = None
     if out.restart_every_steps:
-        every = -(-out.restart_every_steps // out.every_steps) * out.every_steps  # thermo proves a write whole
+        every = out.checkpoint_every_steps
         checkpoints = dict(every=every, files=list(CHECKPOINT_FILES), resume_deck="in.resume",
                            state_file=STATE_FILE if state else None, state_vars=[str(v) for v in state])
         for to, resumed in ((sections, False), (resume_sections, True)):

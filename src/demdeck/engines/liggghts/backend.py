@@ -165,7 +165,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                     for k, t in enumerate(sections)]
     checkpoints = None
     if out.restart_every_steps:
-        every = -(-out.restart_every_steps // out.every_steps) * out.every_steps  # thermo proves a write whole
+        every = out.checkpoint_every_steps
         checkpoints = dict(every=every, files=list(CHECKPOINT_FILES), resume_deck="in.resume")
         sections.append(render(env, "restart.j2", every=every, files=[Word(f) for f in CHECKPOINT_FILES]))
 
