@@ -1,7 +1,8 @@
-"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening|density_scaling [--seeds N]` or `--features`: speed versus accuracy, measured.
+"""`demdeck tradeoff STUDY --knob rayleigh_fraction|softening|density_scaling [--seeds N]` or `--features`:
+speed versus accuracy, measured.
 
-`--knob` runs one scene at several settings of a cost knob (the time step as a fraction of T_R, or the
-Young's modulus softening factor) and reports, per setting: wall time, steps, and the relative error of
+`--knob` runs one scene at several settings of a cost knob (the time step as a fraction of T_R, the
+Young's modulus softening factor, or the density scaling) and reports, per setting: wall time, steps, and the relative error of
 what users report at the end of the run - the servo platen's averaged normal stress, the wall strain
 (platen travel over the starting gap) and the packing fraction between the platens - against the most
 accurate setting (the smallest fraction, or softening 1). Writes a table (CSV + Markdown) and a figure
