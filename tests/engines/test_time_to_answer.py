@@ -189,3 +189,5 @@ def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):
     fixed = _Progress(1000, False)                       # fixed-length stages: the total is the answer's
     fixed.step = 250
     assert fixed.line(fixed.t0 + 5.0).startswith("step  250/1000 ( 25.0 %) 5 s, 15 s left")
+    fixed.step = 1001
+    assert fixed.line(fixed.t0 + 5.0) == "step 1001, past the 1000 planned, 5 s"

@@ -88,7 +88,8 @@ class _Progress:
     def line(self, now: float) -> str:
         el = now - self.t0
         if self.step > self.expect:
-            return f"step {self.step}, past the {self.mark}{self.expect} predicted (caps {self.total}), {el:.0f} s"
+            what = f"~{self.expect} predicted (caps {self.total})" if self.mark else f"{self.total} planned"
+            return f"step {self.step}, past the {what}, {el:.0f} s"
         frac = self.step / self.expect
         eta = f", {el / frac - el:.0f} s left" if frac > 0.02 else ""
         return (f"step {self.step:>{len(str(self.expect))}}/{self.mark}{self.expect} ({100 * frac:5.1f} %) "
@@ -114,7 +115,8 @@ def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | N
     total = manifest.total_steps
     grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
     est = prepared.estimate
-    predicted = est.steps if est is not None and 0 < est.steps < total else None   # stages that settle
+    # stages that settle end before their caps; crush rounds add steps beyond them
+    predicted = est.steps if est is not None and 0 < est.steps != total else None
     prog = _Progress(total, sys.stderr.isatty() if progress is None else progress, predicted)
     return manifest, total, runner.profile(run_dir, np, grid), prog
 
