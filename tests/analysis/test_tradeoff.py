@@ -77,7 +77,8 @@ def test_seeds_compare_means_and_a_setting_is_within_tol_only_with_its_bound(mon
     assert best["value"] == 0.2
     assert tradeoff.run(STUDIES / "smoke.toml", "rayleigh_fraction", [0.05, 0.1, 0.2], "liggghts", tmp_path,
                         tol=0.01, seeds=3)[1] is None              # no bound resolves 1 %: the seeds' scatter
-    assert "| se2_stress_pa |" in tradeoff.markdown(df, tradeoff.KNOB_COLUMNS + tradeoff.SEED_COLUMNS)
+    assert "| seeds | steps_completed | se2_stress_pa |" in tradeoff.markdown(df, tradeoff.KNOB_COLUMNS
+                                                                              + tradeoff.SEED_COLUMNS)
     assert tradeoff.figure(df, "rayleigh_fraction", tmp_path / "f.png", "t").stat().st_size > 1000
 
 

@@ -50,8 +50,9 @@ QUANTITIES = ("stress_pa", "strain", "packing_fraction")
 BASELINE = "baseline"
 KNOB_COLUMNS = ["value", "status", "wall_s", "steps", "stress_pa", "strain", "packing_fraction",
                 "err_stress_pa", "err_strain", "err_packing_fraction"]
-#: the columns --seeds adds: the replicates and each error's 95 % bound
-SEED_COLUMNS = ["seeds", "se2_stress_pa", "se2_strain", "se2_packing_fraction"]
+#: the columns --seeds adds: the replicates, their median completed steps (settling stages stop before the
+#: planned `steps`) and each error's 95 % bound
+SEED_COLUMNS = ["seeds", "steps_completed", "se2_stress_pa", "se2_strain", "se2_packing_fraction"]
 
 
 FEATURE_COLUMNS = ["variant", "setting", "status", "wall_s", "cost_ratio", "ratio_min", "ratio_max", "pairs",
