@@ -31,7 +31,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench.common import ROOT, demdeck, markdown_table, write_section
-from demdeck.sweep.studyfile import REPLICATE_SEED_STRIDE
+from demdeck.sweep.studyfile import replicate_seed
 
 SHIPPED = ROOT / "studies" / "proppant_compression.toml"
 REFERENCE = ROOT / "studies" / "proppant_compression_reference.toml"
@@ -97,7 +97,7 @@ def compare(x: tuple[pd.Series, pd.Series], y: tuple[pd.Series, pd.Series], n: i
 def main() -> None:
     repeats = int(os.environ.get("BENCH_REPEATS", "3"))
     seed0 = tomllib.loads(SHIPPED.read_text())["insertion"]["seed"]
-    seeds = [[f"insertion.seed={seed0 + REPLICATE_SEED_STRIDE * k}"] for k in range(repeats)]
+    seeds = [[f"insertion.seed={replicate_seed(seed0, k)}"] for k in range(repeats)]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         ta, tb, ra, rb, res_b = [], [], [], [], []

@@ -128,9 +128,9 @@ def cheapest(df: pd.DataFrame, tol: float) -> dict | None:
 
 
 def replicate_seeds(scene_path: Path, overrides: list[str], seeds: int) -> list[list[str]]:
-    """The overrides of each of `seeds` replicates: none for one, else `insertion.seed` = the scene's seed +
-    REPLICATE_SEED_STRIDE x k, as a sweep's replicates (k = 0 is the scene's own seed)."""
-    from demdeck.sweep.studyfile import MAX_REPLICATES, REPLICATE_SEED_STRIDE
+    """The overrides of each of `seeds` replicates: none for one, else `insertion.seed` of a sweep's
+    replicate k (studyfile.replicate_seed; k = 0 is the scene's own seed)."""
+    from demdeck.sweep.studyfile import MAX_REPLICATES, replicate_seed
 
     if not 1 <= seeds <= MAX_REPLICATES:
         raise SceneError(f"--seeds must be a whole number from 1 to {MAX_REPLICATES} (got {seeds})")
@@ -142,7 +142,7 @@ def replicate_seeds(scene_path: Path, overrides: list[str], seeds: int) -> list[
     if insertion.particles is not None:
         raise SceneError("--seeds repeats each setting over insertion seeds, but the scene places its grains "
                          "explicitly (insertion.particles or positions_file): there is no seed to vary")
-    return [[f"insertion.seed={insertion.seed + REPLICATE_SEED_STRIDE * k}"] for k in range(seeds)]
+    return [[f"insertion.seed={replicate_seed(insertion.seed, k)}"] for k in range(seeds)]
 
 
 def over_seeds(runs: pd.DataFrame) -> pd.DataFrame:

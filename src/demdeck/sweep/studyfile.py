@@ -37,6 +37,11 @@ REPLICATE_SEED_STRIDE = 1000
 MAX_REPLICATES = 1000
 
 
+def replicate_seed(seed: int, k: int) -> int:
+    """The insertion seed of replicate k of a case whose own seed is `seed` (k = 0: the case itself)."""
+    return seed + REPLICATE_SEED_STRIDE * k
+
+
 # ---------------------------------------------------------------- model
 @dataclass(frozen=True)
 class Case:
@@ -324,7 +329,7 @@ def _replicate(settings: list[dict], n, base: dict) -> list[dict]:
         if isinstance(seed0, bool) or not isinstance(seed0, int):
             raise StudyError(f"insertion.seed must be a whole number to replicate over (got {seed0!r})")
         for k in range(n):
-            out.append(s | {"insertion.seed": seed0 + REPLICATE_SEED_STRIDE * k, REPLICATE: k})
+            out.append(s | {"insertion.seed": replicate_seed(seed0, k), REPLICATE: k})
     if len(out) > MAX_CASES:
         raise StudyError(f"the study has {len(out)} cases with its replicates; at most {MAX_CASES} are allowed")
     return out
