@@ -20,7 +20,6 @@ aim), outside it (the interval outside), or not resolved by n seeds.
 from __future__ import annotations
 
 import json
-import math
 import os
 import statistics
 import tempfile
@@ -31,6 +30,7 @@ from pathlib import Path
 import pandas as pd
 
 from bench.common import ROOT, demdeck, markdown_table, write_section
+from demdeck.analysis.tradeoff import difference_bound, verdict
 from demdeck.sweep.studyfile import replicate_seed
 
 SHIPPED = ROOT / "studies" / "proppant_compression.toml"
@@ -84,14 +84,11 @@ def compare(x: tuple[pd.Series, pd.Series], y: tuple[pd.Series, pd.Series], n: i
     """Mean x minus mean y at `stage` (relative to y for diff "rel") with twice its standard error
     (sqrt(sd_x^2/n + sd_y^2/n)), and against `aim`: within (the whole interval), outside, or not resolved."""
     (mx, sx), (my, sy) = (x[0][stage], x[1][stage]), (y[0][stage], y[1][stage])
-    d, se2 = mx - my, 2.0 * math.sqrt((sx * sx + sy * sy) / n)
+    d, se2 = mx - my, difference_bound(sx, sy, n)
     if diff == "rel":
         d, se2 = d / my, se2 / abs(my)
     text = f"{100 * d:+.2f} ± {100 * se2:.2f} %" if diff == "rel" else f"{d:+.4f} ± {se2:.4f}"
-    if aim is None:
-        return text
-    verdict = "within" if abs(d) + se2 <= aim else "outside" if abs(d) - se2 > aim else "not resolved"
-    return f"{text} ({verdict})"
+    return text if aim is None else f"{text} ({verdict(d, se2, aim)})"
 
 
 def main() -> None:

@@ -2,10 +2,10 @@
 speed versus accuracy, measured.
 
 `--knob` runs one scene at several settings of a cost knob (the time step as a fraction of T_R, the
-Young's modulus softening factor, or the density scaling) and reports, per setting: wall time, steps, and the relative error of
-what users report at the end of the run - the servo platen's averaged normal stress, the wall strain
-(platen travel over the starting gap) and the packing fraction between the platens - against the most
-accurate setting (the smallest fraction, or softening 1). Writes a table (CSV + Markdown) and a figure
+Young's modulus softening factor, or the density scaling) and reports, per setting: wall time, steps, and
+the relative error of what users report at the end of the run - the servo platen's averaged normal stress,
+the wall strain (platen travel over the starting gap) and the packing fraction between the platens - against
+the most accurate setting (the smallest fraction, or softening 1). Writes a table (CSV + Markdown) and a figure
 (error versus wall time) and names the cheapest setting within the tolerance. A setting demdeck refuses
 before it starts (e.g. a time step too long for a loaded pack) is a row with status `refused` and the
 reason.
@@ -145,6 +145,18 @@ def replicate_seeds(scene_path: Path, overrides: list[str], seeds: int) -> list[
     return [[f"insertion.seed={replicate_seed(insertion.seed, k)}"] for k in range(seeds)]
 
 
+def difference_bound(sd, sd_ref, n: int):
+    """Twice the standard error of the difference of two means over `n` seeds each, 2 sqrt((sd^2 +
+    sd_ref^2) / n): the half-width of its ~95 % interval (floats or Series)."""
+    return 2 * ((sd ** 2 + sd_ref ** 2) / n) ** 0.5
+
+
+def verdict(diff: float, bound: float, aim: float) -> str:
+    """A difference against an aim: "within" (the whole interval diff +- bound inside it), "outside", or
+    "not resolved" by the seeds."""
+    return "within" if abs(diff) + bound <= aim else "outside" if abs(diff) - bound > aim else "not resolved"
+
+
 def over_seeds(runs: pd.DataFrame) -> pd.DataFrame:
     """One row per setting from its replicate runs: the quantities' means and sample sd (`sd_`), the median
     wall time, planned and completed steps, `seeds` the runs; a setting whose runs did not all complete is
@@ -170,30 +182,30 @@ def run(scene_path: Path, knob: str, values: list[float] | None, engine: str, ou
     values = sorted(values or KNOBS[knob][1])
     out = Path(out)
     replicas = replicate_seeds(Path(scene_path), list(overrides), seeds)
-    tasks = [(v, k, seed) for v in values for k, seed in enumerate(replicas)]
+    replicated = len(replicas) > 1
 
     def one(task):
         v, k, seed = task
-        where = out if len(replicas) == 1 else out / f"seed_{k}"
-        return run_setting(Path(scene_path), knob, v, engine, [*overrides, *seed], where)
+        return run_setting(Path(scene_path), knob, v, engine, [*overrides, *seed],
+                           out / f"seed_{k}" if replicated else out)
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        rows = list(pool.map(one, tasks))
+        rows = list(pool.map(one, [(v, k, seed) for v in values for k, seed in enumerate(replicas)]))
     import pandas as pd
 
     df = pd.DataFrame(rows)
-    df = (over_seeds(df) if len(replicas) > 1 else df).sort_values("value").reset_index(drop=True)
+    df = (over_seeds(df) if replicated else df).sort_values("value").reset_index(drop=True)
     ok = df[df["status"] == "completed"]
     if ok.empty:
         return df, None
     ref = ok.iloc[0]                                   # the most accurate: smallest fraction / softening
     for q in QUANTITIES:
         df[f"err_{q}"] = (df[q] - ref[q]).abs() / abs(ref[q]) if q in df else math.nan
-        if len(replicas) > 1:
-            df[f"se2_{q}"] = 2 * ((df[f"sd_{q}"] ** 2 + ref[f"sd_{q}"] ** 2) / len(replicas)) ** 0.5 / abs(ref[q])
+        if replicated:
+            df[f"se2_{q}"] = difference_bound(df[f"sd_{q}"], ref[f"sd_{q}"], len(replicas)) / abs(ref[q])
     # with seeds: the upper end of each error's 95 % interval, so that "within tol" is resolved
-    df["max_err"] = pd.concat([df[f"err_{q}"] + (df[f"se2_{q}"] if len(replicas) > 1 else 0)
-                               for q in QUANTITIES], axis=1).max(axis=1)
+    df["max_err"] = pd.concat([df[f"err_{q}"] + (df[f"se2_{q}"] if replicated else 0) for q in QUANTITIES],
+                              axis=1).max(axis=1)
     return df, cheapest(df, tol)
 
 
@@ -259,16 +271,14 @@ def _save(fig, path: Path) -> Path:
 def figure(df: pd.DataFrame, knob: str, path: Path, title: str) -> Path:
     fig, ax = _pyplot().subplots(figsize=(6, 4))
     ok = df[df["status"] == "completed"].iloc[1:]      # the reference has no error
+    ax.set_xscale("log")                                # before the data: a lone reference plots nothing
+    ax.set_yscale("log")
     for q in QUANTITIES:
-        if f"se2_{q}" in ok:                            # --seeds: each error with its 95 % bound above it
-            ax.errorbar(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), yerr=[ok[f"err_{q}"] * 0, ok[f"se2_{q}"]],
-                        fmt="o-", capsize=3, label=f"{q} (+2 SE)")
-        else:
-            ax.loglog(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), "o-", label=q)
+        bound = ok.get(f"se2_{q}")                      # --seeds: each error with its 95 % bound above it
+        ax.errorbar(ok["wall_s"], ok[f"err_{q}"].clip(lower=1e-6), fmt="o-", capsize=3,
+                    yerr=None if bound is None else [bound * 0, bound], label=q if bound is None else f"{q} (+2 SE)")
         for _, r in ok.iterrows():
             ax.annotate(f"{r['value']:g}", (r["wall_s"], max(r[f"err_{q}"], 1e-6)), fontsize=7)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
     from matplotlib.ticker import FormatStrFormatter
 
     for fmt in (ax.xaxis.set_major_formatter, ax.xaxis.set_minor_formatter):   # seconds, not 6.1x10^0
