@@ -191,3 +191,7 @@ def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):
     assert fixed.line(fixed.t0 + 5.0).startswith("step  250/1000 ( 25.0 %) 5 s, 15 s left")
     fixed.step = 1001
     assert fixed.line(fixed.t0 + 5.0) == "step 1001, past the 1000 planned, 5 s"
+    resumed = _Progress(1000, False)                     # resumed at its checkpoint: the rate of this part
+    resumed.update(600)
+    resumed.update(800)
+    assert resumed.line(resumed.t0 + 10.0).startswith("step  800/1000 ( 80.0 %) 10 s, 10 s left")

@@ -77,12 +77,14 @@ class _Progress:
     """The progress line on stderr: the step against the steps the estimate predicted (stages that end
     when settled stop long before their caps: against the caps a finished run of the proppant scene read
     20 %), the elapsed seconds and the time left; past the prediction (a slow settle, crush rounds) the
-    step against it, without a time left."""
+    step against it, without a time left. The time left goes by the steps this process has run (a
+    resumed run starts at its checkpoint's step)."""
 
     def __init__(self, total: int, enabled: bool, predicted: int | None = None):
         self.total, self.enabled, self.step, self.t0 = max(total, 1), enabled, 0, time.monotonic()
         self.expect = max(predicted, 1) if predicted else self.total
         self.mark = "~" if self.expect != self.total else ""
+        self.start: int | None = None                   # the first step seen
         self._last = 0.0
 
     def line(self, now: float) -> str:
@@ -90,12 +92,14 @@ class _Progress:
         if self.step > self.expect:
             what = f"~{self.expect} predicted (caps {self.total})" if self.mark else f"{self.total} planned"
             return f"step {self.step}, past the {what}, {el:.0f} s"
-        frac = self.step / self.expect
-        eta = f", {el / frac - el:.0f} s left" if frac > 0.02 else ""
-        return (f"step {self.step:>{len(str(self.expect))}}/{self.mark}{self.expect} ({100 * frac:5.1f} %) "
-                f"{el:.0f} s{eta}")
+        done = self.step - (self.start or 0)
+        eta = f", {el * (self.expect - self.step) / done:.0f} s left" if done > 0.02 * self.expect else ""
+        return (f"step {self.step:>{len(str(self.expect))}}/{self.mark}{self.expect} "
+                f"({100 * self.step / self.expect:5.1f} %) {el:.0f} s{eta}")
 
     def update(self, step: int) -> None:
+        if self.start is None:
+            self.start = step
         self.step = max(self.step, step)
         now = time.monotonic()
         if self.enabled and now - self._last > 0.2:
@@ -114,9 +118,8 @@ def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | N
     manifest = load_manifest(run_dir)
     total = manifest.total_steps
     grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
-    est = prepared.estimate
     # stages that settle end before their caps; crush rounds add steps beyond them
-    predicted = est.steps if est is not None and 0 < est.steps != total else None
+    predicted = prepared.estimate.steps if 0 < prepared.estimate.steps != total else None
     prog = _Progress(total, sys.stderr.isatty() if progress is None else progress, predicted)
     return manifest, total, runner.profile(run_dir, np, grid), prog
 
