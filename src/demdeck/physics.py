@@ -539,7 +539,6 @@ def stage_target_warnings(scene: Scene) -> list[str]:
     return out
 
 
-
 def density_scaling_warnings(scene: Scene) -> list[str]:
     """Density scaling on a servo-loaded scene: the response table's strain is measured from the jammed gap,
     taken while the platen still crosses loose grains at its top speed, so its origin moves with the grains'
@@ -551,6 +550,12 @@ def density_scaling_warnings(scene: Scene) -> list[str]:
             f"platen's approach, which rises with the grains' inertia (the proppant scene at 2: +19 % strain at "
             f"2000 psi, while held stress, gaps and porosity stayed within their seed scatter; docs/tradeoff.md "
             f"\"Density scaling\"): compare strains only between runs at the same density scaling"]
+
+
+def scene_warnings(scene: Scene) -> list[str]:
+    """What a valid scene should hear before it runs: stage names that promise another psi target, density
+    scaling that moves the strain's origin."""
+    return stage_target_warnings(scene) + density_scaling_warnings(scene)
 
 
 # ---------------------------------------------------------------- pack response (closed forms)

@@ -166,6 +166,9 @@ def test_density_scaling_warns_that_the_strain_origin_moves(tmp_path):
     est = run_cli("estimate", STUDIES / "proppant_compression.toml", "--set", "material.density_scaling=2",
                   check=True)
     assert est.stderr.count("warning: material.density_scaling") == 1
+    dry = run_cli("sweep", STUDIES / "proppant_sweep.toml", "--out", tmp_path / "s", "--dry-run", "--set",
+                  "material.density_scaling=2", check=True)      # a sweep: once, with the cases it concerns
+    assert dry.stderr.count("warning: material.density_scaling = 2: ") == 1 and "(9 of 9 case(s), the first" in dry.stderr
 
 
 def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):

@@ -51,11 +51,10 @@ def _prepare(args):
 
 
 def _warn_scene(scene) -> None:
-    """Stage names that promise a psi target the stage does not hold, density scaling that moves the
-    strain's origin (warnings; the scene stays valid)."""
-    from demdeck.physics import density_scaling_warnings, stage_target_warnings
+    """physics.scene_warnings on stderr (warnings; the scene stays valid)."""
+    from demdeck.physics import scene_warnings
 
-    for w in stage_target_warnings(scene) + density_scaling_warnings(scene):
+    for w in scene_warnings(scene):
         print(f"demdeck: warning: {w}", file=sys.stderr)
 
 

@@ -35,6 +35,7 @@ def cmd_sweep(args) -> int:
     from demdeck.sweep.studyfile import load_study
 
     study = load_study(args.study, args.overrides, engine=args.engine)
+    _warn_cases(study.cases)
     if args.dry_run:
         rows = [(c.case_id, c.label(), f"{c.particles}", f"{c.steps}", f"{c.predicted_wall_s:.3g}")
                 for c in study.cases]
@@ -64,6 +65,19 @@ def cmd_sweep(args) -> int:
         raise DemError(f"{pending + running} of {summary.total} cases are not finished; "
                        f"`demdeck status {args.out}` shows them, and re-running the sweep runs them")
     return 0
+
+
+def _warn_cases(cases) -> None:
+    """physics.scene_warnings of the study's cases, each warning once with how many cases it concerns."""
+    from demdeck.physics import scene_warnings
+    from demdeck.scene.load import scene_from_dict
+
+    seen: dict[str, list[str]] = {}
+    for c in cases:
+        for w in scene_warnings(scene_from_dict(c.scene)):
+            seen.setdefault(w, []).append(c.case_id)
+    for w, ids in seen.items():
+        _log(f"demdeck: warning: {w} ({len(ids)} of {len(cases)} case(s), the first {ids[0]})")
 
 
 def _print_rows(header, rows) -> None:
