@@ -212,3 +212,11 @@ def test_quick_pass_of_the_docs_script_writes_the_doc_tables_and_figures(tmp_pat
     rf = pd.read_csv(tmp_path / "tradeoff_rayleigh_fraction.csv")
     assert list(rf["status"]) == ["completed", "refused"]
     assert (pd.read_csv(tmp_path / "tradeoff_softening.csv")["status"] == "completed").all()
+
+
+def test_bad_seeds_is_one_sentence_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert main(["tradeoff", str(STUDIES / "smoke.toml"), "--knob", "softening", "--seeds", "0", "--out", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == "demdeck: error: --seeds must be a whole number from 1 to 1000 (got 0)"
+    assert main(["tradeoff", str(STUDIES / "smoke.toml"), "--features", "--seeds", "2", "--out", str(out)]) == 1
+    assert not out.exists()
