@@ -22,8 +22,8 @@ class Prepared:
     scene_id: str
     engine: str
     meshes: tuple[WallMesh, ...]
-    deck: Deck
-    estimate: cost.Estimate
+    deck: Deck | None             # None: a resumed run's (run/resume.py), whose decks are in its run dir
+    estimate: cost.Estimate | None  # None: a resumed run's
 
 
 def check(loaded: LoadedScene, engine: str) -> tuple[Scene, str, tuple[WallMesh, ...], cost.Estimate]:

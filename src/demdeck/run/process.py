@@ -118,8 +118,10 @@ def begin(runner, run_dir: Path, prepared: Prepared, np: int, progress: bool | N
     manifest = load_manifest(run_dir)
     total = manifest.total_steps
     grid = processor_grid(np, prepared.scene.domain.size_m, loading_axis(prepared))
-    # stages that settle end before their caps; crush rounds add steps beyond them
-    predicted = prepared.estimate.steps if 0 < prepared.estimate.steps != total else None
+    # stages that settle end before their caps; crush rounds add steps beyond them (a resumed run's
+    # Prepared has no estimate: its line counts against the caps)
+    est = prepared.estimate
+    predicted = est.steps if est is not None and 0 < est.steps != total else None
     prog = _Progress(total, sys.stderr.isatty() if progress is None else progress, predicted)
     return manifest, total, runner.profile(run_dir, np, grid), prog
 
