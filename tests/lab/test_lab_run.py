@@ -10,6 +10,7 @@ import pytest
 
 from conftest import requires_liggghts, run_cli
 from demdeck.lab.compare import COMPARISON_COLUMNS, conductivity_stresses, product
+from demdeck.lab.protocols import CRUSH_MAX_ROUNDS
 from demdeck.scene.load import load_scene
 from demdeck.sweep.studyfile import load_study
 
@@ -48,7 +49,7 @@ def test_lab_scene_crushing_switches_the_conductivity_packs_breakage_on():
     crushing = run_cli("lab", "scene", "conductivity", "--product", CERAMIC, "--lateral-grains", "3", "--crushing")
     assert crushing.returncode == 0, crushing.stderr
     assert "breakage" not in tomllib.loads(plain.stdout)
-    assert tomllib.loads(crushing.stdout)["breakage"] == {"enabled": True}
+    assert tomllib.loads(crushing.stdout)["breakage"] == {"enabled": True, "max_rounds": CRUSH_MAX_ROUNDS}
     proc = run_cli("lab", "scene", "crush", "--product", CERAMIC, "--crushing")
     assert proc.returncode != 0 and "--crushing is a switch of the conductivity test" in proc.stderr
     assert "Traceback" not in proc.stderr

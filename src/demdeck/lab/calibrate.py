@@ -19,7 +19,8 @@ candidate with no positive value at a lab stress (a case that failed, no fines a
 FAILED_OBJECTIVE, and its evaluation in calibration.json lists those stresses (`unscored_stresses_psi`, per
 product). An answer is what the lab comparison takes (sweep.collect's `answer`, lab.compare.stage_answers):
 a candidate with a stage that is no answer (its servo did not settle, or its pack kept compacting at held
-stress: its value is that of a pack stopped at its cap) scores FAILED_OBJECTIVE like a failed case, and its
+stress: its value is that of a pack stopped at its cap; or its grains still crushed in the last crush round
+allowed: its fines a lower bound) scores FAILED_OBJECTIVE like a failed case, and its
 evaluation names those stages (`unsettled_stages`; "PRODUCT: STAGE" when the fit takes several products).
 
 Writes DIR/calibration.json (the best parameters, every evaluation per generation with its objective and its

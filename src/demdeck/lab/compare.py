@@ -12,8 +12,9 @@ A lab directory (``demdeck lab run TEST --product NAME --out DIR``)::
     DIR/lab_comparison.csv   one row per lab value of the product (COMPARISON_COLUMNS)
 
 The comparison takes each lab value's closure stress and the answered stages of every replicate at that
-stress (:func:`stage_answers`: settled, and not drifting at held stress; a case with a stage that is not an
-answer is "unsettled" in its case.json, sweep/cases.py): ``demdeck_value`` their mean, ``demdeck_sd`` their sample standard deviation (blank with one
+stress (:func:`stage_answers`: settled, not drifting at held stress, and, crushing, its crush loop finished
+before breakage.max_rounds; a case whose servo did not settle or whose pack drifted is "unsettled" in its
+case.json, sweep/cases.py): ``demdeck_value`` their mean, ``demdeck_sd`` their sample standard deviation (blank with one
 replicate), ``ratio`` = demdeck_value / lab_value. Conductivity and permeability come from the conductivity
 test (Kozeny-Carman; with response.permeability = "pore_scale" also the pore-scale solve's, as the extra
 quantities ``conductivity_pore_md_ft`` and ``permeability_pore_darcy`` against the same lab values), fines fractions and the K-value from the crush test. A lab value demdeck's staircase does not reach
@@ -239,15 +240,33 @@ def compare(lab_dir: str | Path) -> Comparison:
                       tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()))
 
 
+#: why a stage is no answer for the lab, beside the servo's and the creep's (stage_answers)
+STILL_CRUSHING = "its grains still crushed in the last crush round allowed (breakage.max_rounds): fines a lower bound"
+
+
 def stage_answers(study_dir: Path) -> tuple[pd.DataFrame, dict[str, tuple[list[str], str]]]:
     """(the study's collected response, its column `answer` the one rule of the comparison, the calibration
-    and the sweep's statistics: sweep.collect; {case id: (its stages that are no answer, why)})."""
+    and the sweep's statistics: sweep.collect, here also false where a crushing stage's loop ended still
+    crushing (result.json crush_unfinished_stages: a lower bound is no value to hold against the lab's, nor
+    to fit); {case id: (its stages that are no answer, why)})."""
+    from demdeck.rundir.result import read_result
     from demdeck.sweep.collect import collect
+    from demdeck.sweep.state import CASES_DIR
 
-    response = collect(Path(study_dir)).response
+    study_dir = Path(study_dir)
+    response = collect(study_dir).response
+    crushing = {}
+    for cid in dict.fromkeys(response["case_id"].astype(str)) if len(response) else []:
+        result = read_result(study_dir / CASES_DIR / cid)
+        note = result.response if result is not None else None
+        crushing[cid] = set((note.crush_unfinished_stages if note is not None else None) or [])
+    still = [str(s) in crushing.get(str(c), ()) for c, s in zip(response["case_id"], response["stage"])]
+    response = response.assign(answer=response["answer"] & ~pd.Series(still, index=response.index, dtype=bool))
     left_out = {}
     for cid, g in response[~response["answer"]].groupby("case_id", sort=False):
-        why = [f"{s}: {'the servo did not settle' if not ok else 'the pack kept compacting at held stress'}"
+        why = [f"{s}: " + ("the servo did not settle" if not ok else
+                           STILL_CRUSHING if str(s) in crushing.get(str(cid), ()) else
+                           "the pack kept compacting at held stress")
                for s, ok in zip(g["stage"], g["settled"])]
         left_out[str(cid)] = ([str(s) for s in g["stage"]], "; ".join(why))
     return response, left_out

@@ -126,6 +126,12 @@ def _cell(grade: str, proppant: str, concentration: float, lateral_grains: int) 
     return dict(side=side, height=height, margin=round(MARGIN_DIAMETERS * max(d), 7), grains=grains)
 
 
+#: crush rounds a lab stage may take (breakage.max_rounds; the scene's default is 10): a stage still
+#: crushing at the last is a lower bound, no answer (lab.compare.stage_answers). Measured on CARBO
+#: lightweight 20/40 at 3 Sauter diameters across and 10,000 psi with the sourced strength: 11 rounds to
+#: the first that crushed nothing, 59 of 236 grains crushed in all (0.193 fines, against 0.180 after 10)
+CRUSH_MAX_ROUNDS = 40
+
 #: the protocols' time step, a fraction of T_R, where the loaded-contact limit at the top stress is longer
 RAYLEIGH_FRACTION = 0.2
 
@@ -159,7 +165,8 @@ def _scene_toml(*, name: str, description: str, proppant: str, grade: str, cell:
              *stages,
              f"[{p}outputs]", "every_steps = 1000", ""]
     if breakage:
-        lines += [f"[{p}breakage]", "enabled = true   # fines below the grade's lower sieve (ISO 13503-2)", ""]
+        lines += [f"[{p}breakage]", "enabled = true   # fines below the grade's lower sieve (ISO 13503-2)",
+                  f"max_rounds = {CRUSH_MAX_ROUNDS}   # crush rounds until no grain crushes (CRUSH_MAX_ROUNDS)", ""]
     return "\n".join(lines)
 
 

@@ -715,15 +715,21 @@ CREEP_PERSISTENCE = 0.25
 # loaded pack's stable step) the 4000-8000 psi stages compacted 2.9e-3 to 8.1e-3 at 2.8-4.5 /s, on and on.
 
 
-def stage_creep(gaps: pd.DataFrame) -> dict[str, dict]:
+def stage_creep(gaps: pd.DataFrame, after_step: dict[str, int] | None = None) -> dict[str, dict]:
     """Per loading stage of platen_gaps' rows: the strain the platen added while its stress was held within
     CREEP_HELD_TOLERANCE of the target (`held_strain`, from the first held row's gap), over `held_s`
     seconds, the compaction rate over the last half of those rows (`rate_per_s`, least squares) against their
     mean (`mean_rate_per_s`), and `unstable`: held_strain above CREEP_STRAIN_LIMIT and the last-half rate at
-    least CREEP_PERSISTENCE of the mean. Stages with fewer than 3 held rows are left out."""
+    least CREEP_PERSISTENCE of the mean. Stages with fewer than 3 held rows are left out.
+
+    `after_step` {stage: step}: only that stage's rows after the step count (a crushing stage: after its
+    last crush round that crushed grains, last_crush_steps; the compaction of the rounds themselves is the
+    crushing, not a drift)."""
     out = {}
     rows = gaps.dropna(subset=["gap_m", "platen_stress_pa", "target_stress_pa", "time_s"])
     for stage, g in rows.groupby("stage", sort=False):
+        if after_step and str(stage) in after_step:
+            g = g[g["step"] > after_step[str(stage)]]
         held = g[(g["platen_stress_pa"] / g["target_stress_pa"] - 1.0).abs() <= CREEP_HELD_TOLERANCE]
         if len(held) < 3:
             continue
@@ -770,9 +776,25 @@ def run_creep(run_dir: str | os.PathLike | RunDir, table: pd.DataFrame | None = 
         geo = cell_geometry(rd.scene, rd.manifest, rd.path)
         if table is None:
             table = stress_table(rd)
-        return stage_creep(platen_gaps(table, geo))
+        return stage_creep(platen_gaps(table, geo), last_crush_steps(rd.path))
     except (ParseError, OSError, ValueError, KeyError):
         return None
+
+
+def last_crush_steps(run_dir: Path) -> dict[str, int]:
+    """Per stage, the step of its last crush check that crushed grains (breakage.csv; the fragments grew
+    in and the pack settled again after it); empty when the run wrote none or crushed nothing.
+
+    Measured why stage_creep starts there (CARBO lightweight 20/40 at 3 Sauter diameters across, 10,000
+    psi, sourced strength): over its 11 crush rounds the pack compacted 0.086 at held stress, and after the
+    last round that crushed, 3.6e-4, which is below CREEP_STRAIN_LIMIT: the rounds' compaction is the
+    crushing, and judged over them every crushing stage read as a drift."""
+    try:
+        log = pd.read_csv(run_dir / BREAKAGE_CSV, usecols=["stage", "step", "crushed"])
+    except (OSError, ValueError):
+        return {}
+    crushed = log[log["crushed"] > 0]
+    return {str(k): int(v) for k, v in crushed.groupby("stage", sort=False)["step"].max().items()}
 
 
 #: the platen stress left by radius growth (insertion method "grow") must stay below this fraction of
