@@ -48,14 +48,14 @@ def test_parameters_and_the_objective():
     rows = calibrate.calibration_rows(CAL, "conductivity")
     cond = rows[rows["quantity"] == "conductivity_md_ft"]
     exact = {float(s): float(v) for s, v in zip(cond["closure_stress_psi"], cond["value"])}
-    assert calibrate.objective(exact, rows, "conductivity_md_ft") == 0.0
+    assert calibrate.objective({CAL: exact}, rows, "conductivity_md_ft") == 0.0
     double = {s: 2 * v for s, v in exact.items()}
-    assert calibrate.objective(double, rows, "conductivity_md_ft") == pytest.approx(0.6931472 ** 2)
+    assert calibrate.objective({CAL: double}, rows, "conductivity_md_ft") == pytest.approx(0.6931472 ** 2)
     assert calibrate.objective({}, rows, "conductivity_md_ft") == calibrate.FAILED_OBJECTIVE
     assert calibrate.unscored_stresses(exact, rows, "conductivity_md_ft") == []
     missing = dict(exact) | {min(exact): math.nan}
     assert calibrate.unscored_stresses(missing, rows, "conductivity_md_ft") == [min(exact)]
-    assert calibrate.objective(missing, rows, "conductivity_md_ft") == calibrate.FAILED_OBJECTIVE
+    assert calibrate.objective({CAL: missing}, rows, "conductivity_md_ft") == calibrate.FAILED_OBJECTIVE
 
 
 def test_a_breakage_parameter_needs_crushing_and_every_candidate_gets_its_step(tmp_path):
@@ -107,14 +107,14 @@ def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_togethe
     assert list(rows["product"].unique()) == [LIGHT_20_40, CAL] and set(rows["role"]) == {"calibration"}
     assert set(rows["quantity"]) == {"fines_fraction"} and len(rows) == 4          # 7500 and 10000 psi each
     lab = {p: {float(s): float(v) for s, v in zip(g["closure_stress_psi"], g["value"])} for p, g in rows.groupby("product")}
-    assert calibrate.objective_over(lab, rows, "fines_fraction") == 0.0
+    assert calibrate.objective(lab, rows, "fines_fraction") == 0.0
     # one grade twice the lab's, the other right: half of the rows off by ln 2
     off = {LIGHT_20_40: {s: 2 * v for s, v in lab[LIGHT_20_40].items()}, CAL: lab[CAL]}
-    assert calibrate.objective_over(off, rows, "fines_fraction") == pytest.approx(0.6931472 ** 2 / 2)
+    assert calibrate.objective(off, rows, "fines_fraction") == pytest.approx(0.6931472 ** 2 / 2)
     # a grade without a value (no fines at all, a failed case) fails the candidate, whatever the other scores
-    assert calibrate.objective_over({CAL: lab[CAL]}, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
+    assert calibrate.objective({CAL: lab[CAL]}, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
     zero = {LIGHT_20_40: lab[LIGHT_20_40], CAL: {7500.0: 0.0, 10000.0: 0.044}}
-    assert calibrate.objective_over(zero, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
+    assert calibrate.objective(zero, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
     assert calibrate._unscored(zero, rows, "fines_fraction", [LIGHT_20_40, CAL]) == {CAL: [7500.0]}
     recorded = calibrate._values({CAL: {7500.0: 0.01}}, rows, "fines_fraction")      # calibration.json's rows
     assert [(v["product"], v["closure_stress_psi"], v["lab"], v["demdeck"]) for v in recorded] == [

@@ -155,15 +155,10 @@ def _log_terms(values: dict[float, float], rows: pd.DataFrame, quantity: str) ->
     return [math.log(values[float(r.closure_stress_psi)] / float(r.value)) ** 2 for r in mine.itertuples(index=False)]
 
 
-def objective(values: dict[float, float], rows: pd.DataFrame, quantity: str) -> float:
-    """mean((ln(demdeck / lab))^2) over the rows of `quantity`; FAILED_OBJECTIVE if a stress has no value."""
-    terms = _log_terms(values, rows, quantity)
-    return sum(terms) / len(terms) if terms else FAILED_OBJECTIVE
-
-
-def objective_over(values: dict[str, dict[float, float]], rows: pd.DataFrame, quantity: str) -> float:
-    """The objective over several products' rows at once, `values` one candidate's {product: {stress: value}}:
-    the mean over every row, FAILED_OBJECTIVE if one product has no value at one of its stresses."""
+def objective(values: dict[str, dict[float, float]], rows: pd.DataFrame, quantity: str) -> float:
+    """mean((ln(demdeck / lab))^2) over the rows of `quantity` of every product in `rows`, `values` one
+    candidate's {product: {stress: value}}; FAILED_OBJECTIVE if one product has no value at one of its
+    stresses."""
     terms: list[float] = []
     for name, g in rows.groupby("product", sort=False):
         mine = _log_terms(values.get(name, {}), g, quantity)
@@ -259,7 +254,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
                 g[info["product"]], stages = values.get(tuple(round(c[p.path], 12) for p in params), ({}, []))
                 b += stages if len(products) == 1 else [f"{info['product']}: {st}" for st in stages]
         # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it
-        fs = [FAILED_OBJECTIVE if b else objective_over(g, rows, quantity) for g, b in zip(got, bad)]
+        fs = [FAILED_OBJECTIVE if b else objective(g, rows, quantity) for g, b in zip(got, bad)]
         done += len(xs)
         history.append({"generation": len(history), "evaluations": [
             {"params": {n: c[PARAMETERS[n].path] for n in names}, "objective": f,
