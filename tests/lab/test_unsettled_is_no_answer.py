@@ -66,6 +66,16 @@ def test_a_drifting_replicate_is_left_out_of_the_comparison(tmp_path, monkeypatc
     resp = pd.read_csv(out / "study" / "response.csv")
     assert set(resp[~resp["answer"]]["stage"].astype(str)) == set(stages)
     assert set(resp[~resp["answer"]]["case_id"]) == {drifted.name}
+    # and so does the report of the drifted case's folder alone, a single run: its first screen, the answer
+    # table, calls those stages unsettled instead of giving their values (it read only the servo's flag)
+    assert run_cli("report", drifted).returncode == 0
+    lines = (drifted / "report" / "report.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("## The answer"))
+    head, _, first = (line.strip().strip("|").split(" | ") for line in
+                      [x for x in lines[start + 1:] if x.startswith("|")][:3])
+    psi = {f"{float(p):.0f}" for p in other.loc[other["stage"].astype(str).isin(stages), "closure_stress_psi"]}
+    cells = {h: c.strip() for h, c in zip(head, first) if h.startswith("conductivity md·ft at ")}
+    assert cells and all((c == "unsettled") == (h.split(" at ")[1].split()[0] in psi) for h, c in cells.items()), cells
 
 
 def test_an_unsettled_candidate_scores_like_a_failed_one(tmp_path, monkeypatch):

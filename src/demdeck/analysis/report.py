@@ -69,7 +69,7 @@ from demdeck.scene.model import PSI_PA
 from demdeck.units import psi_text
 from demdeck.sweep.precision import QUANTITIES as CI_QUANTITIES, summary as ci_summary, t95
 from demdeck.sweep.collect import (ANSWERED, CASE_COLUMNS, answers, collect, group_columns, k_value_columns,
-                                   mean_diameter, response_stats)
+                                   mean_diameter, response_stats, with_answer)
 from demdeck.sweep.state import CASES_DIR, SPECS_DIR, STUDY_JSON, read_json, read_study_dir
 from demdeck.rundir.names import BREAKAGE_JSON, MANIFEST, STRESS_PARQUET
 
@@ -190,8 +190,9 @@ def _run_inputs(run_dir: Path) -> Inputs:
         if len(df):
             for k in reversed(lead):
                 df.insert(0, k, row[k])
-    if len(response):
+    if len(response):   # the one answer rule of a study (sweep.collect): a drifting stage is no answer
         response["settled"] = response["settled"].astype(bool)
+        with_answer(response, result.response)
     stats = response_stats(response, []) if len(response) else pd.DataFrame()
     intro = (f"Run **{run_dir}**: scene **{scene.get('name')}** ({meta.get('scene_id')}) on {engine}"
              + (f" ({run.engine_version})" if run.engine_version else "")

@@ -225,16 +225,22 @@ def _responses(study_dir: Path, cases: pd.DataFrame, lead: list[str]) -> pd.Data
         for k in reversed(lead):
             t.insert(0, k, row[k])
         result = read_result(study_dir / CASES_DIR / r.case_id)
-        note = result.response if result is not None else None
-        drifting = [str(s) for s in ((note.unstable_stages if note is not None else None) or [])]
-        t["answer"] = t["settled"].astype(bool) & ~t["stage"].astype(str).isin(drifting)
-        frames.append(t)
+        frames.append(with_answer(t, result.response if result is not None else None))
     if not frames:
         return pd.DataFrame({c: pd.Series(dtype=object) for c in lead + RESPONSE_COLUMNS + ["answer"]})
     out = pd.concat(frames, ignore_index=True)
     out["settled"] = out["settled"].astype(bool)
     out["answer"] = out["answer"].astype(bool)
     return out
+
+
+def with_answer(table: pd.DataFrame, note) -> pd.DataFrame:
+    """A case's response `table` with the column ``answer`` (module docstring): its servo settled and the
+    stage is not among the drifting ``unstable_stages`` of `note`, the case's result.json response section
+    (rundir.result.ResponseNote; None where it has none)."""
+    drifting = [str(s) for s in ((note.unstable_stages if note is not None else None) or [])]
+    table["answer"] = table["settled"].astype(bool) & ~table["stage"].astype(str).isin(drifting)
+    return table
 
 
 def answers(response: pd.DataFrame) -> pd.Series:
