@@ -325,3 +325,21 @@ def test_log_conductivity_axes_have_plain_number_ticks(study_dir, monkeypatch):
                 assert float(text) == pytest.approx(y, rel=1e-9)
     finally:
         plt.close("all")
+
+
+def test_a_crush_stage_still_crushing_is_no_answer_for_the_lab(study_dir):
+    """lab.compare.stage_answers, the rule of the lab comparison and of the fit, leaves out a stage whose crush
+    loop stopped at breakage.max_rounds still crushing (its fines a lower bound, no value to hold against the
+    lab's or to fit), with the reason; the sweep's own tables keep it as an answer, marked a lower bound by the
+    report (above)."""
+    from demdeck.lab.compare import STILL_CRUSHING, stage_answers
+
+    resp, left_out = stage_answers(study_dir)
+    case, stage = "2c877222b37d0ad1-liggghts", "load_8000psi"
+    row = resp[(resp["case_id"] == case) & (resp["stage"] == stage)]
+    assert len(row) == 1 and bool(row["settled"].iloc[0]) and not bool(row["answer"].iloc[0])
+    assert left_out[case] == ([stage], f"{stage}: {STILL_CRUSHING}")
+    finished = resp[(resp["case_id"] == "d9b53dba169dc502-liggghts")]       # ceramic: its loops finished
+    assert len(finished) == 2 and finished["answer"].all()
+    collected = pd.read_csv(study_dir / "response.csv")
+    assert collected.loc[(collected["case_id"] == case) & (collected["stage"] == stage), "answer"].iloc[0]

@@ -265,7 +265,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
             es.tell(xs, fs)
         unsettled = sum(1 for b in bad if b)
         log(f"calibrate: generation {len(history) - 1}: best objective {min(fs):.4g} of {len(fs)} evaluation(s)"
-            + (f"; {unsettled} unsettled (a stage did not settle or kept compacting at held stress), scored "
+            + (f"; {unsettled} unsettled (a stage did not settle, kept compacting at held stress or still "
+               f"crushed in its last crush round), scored "
                f"{FAILED_OBJECTIVE:g} like a failed case" if unsettled else ""))
     best = min((e for g in history for e in g["evaluations"]), key=lambda e: e["objective"])
     one = {"product": products[0]} if len(products) == 1 else {"products": products}

@@ -247,19 +247,16 @@ STILL_CRUSHING = "its grains still crushed in the last crush round allowed (brea
 def stage_answers(study_dir: Path) -> tuple[pd.DataFrame, dict[str, tuple[list[str], str]]]:
     """(the study's collected response, its column `answer` the one rule of the comparison, the calibration
     and the sweep's statistics: sweep.collect, here also false where a crushing stage's loop ended still
-    crushing (result.json crush_unfinished_stages: a lower bound is no value to hold against the lab's, nor
-    to fit); {case id: (its stages that are no answer, why)})."""
-    from demdeck.rundir.result import read_result
+    crushing (breakage.json, products.response.crush_unfinished: a lower bound is no value to hold against
+    the lab's, nor to fit); {case id: (its stages that are no answer, why)})."""
+    from demdeck.products.response import crush_unfinished
     from demdeck.sweep.collect import collect
     from demdeck.sweep.state import CASES_DIR
 
     study_dir = Path(study_dir)
     response = collect(study_dir).response
-    crushing = {}
-    for cid in dict.fromkeys(response["case_id"].astype(str)) if len(response) else []:
-        result = read_result(study_dir / CASES_DIR / cid)
-        note = result.response if result is not None else None
-        crushing[cid] = set((note.crush_unfinished_stages if note is not None else None) or [])
+    crushing = {cid: set(crush_unfinished(study_dir / CASES_DIR / cid))
+                for cid in (dict.fromkeys(response["case_id"].astype(str)) if len(response) else [])}
     still = [str(s) in crushing.get(str(c), ()) for c, s in zip(response["case_id"], response["stage"])]
     response = response.assign(answer=response["answer"] & ~pd.Series(still, index=response.index, dtype=bool))
     left_out = {}
