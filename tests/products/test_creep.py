@@ -1,7 +1,9 @@
 """Drift detection (products.response.stage_creep) on the platen gaps of two recorded LIGGGHTS runs of the
-issue-28 pack (tests/data/README.md "creep/")."""
+issue-28 pack (tests/data/README.md "creep/"), and on a recorded run whose grains crush (tests/data/breakage_run/)."""
 
 from __future__ import annotations
+
+import shutil
 
 import pandas as pd
 
@@ -40,3 +42,30 @@ def test_a_creep_that_stopped_is_not_unstable():
     rows["gap_m"] = [3.0e-3 - i * 1e-6 for i in range(8)]   # 2.3e-3 strain, on and on
     (c,) = stage_creep(rows).values()
     assert c["unstable"] and c["rate_per_s"] > 0
+
+
+def test_a_crushing_stage_is_judged_after_its_last_crush_round(tmp_path):
+    """The real LIGGGHTS run of tests/data/breakage_run (its README): both loading stages crush grains, round
+    after round (breakage.csv), and the pack compacts as they do: over the whole stage 0.054 and 0.085 strain at
+    held stress, which read as a drift. After each stage's last round that crushed (the fragments grown in, the
+    pack settled again), the platen holds still: that is the window the run's creep is judged on."""
+    from demdeck.products.response import cell_geometry, last_crush_steps, platen_gaps, run_creep
+    from demdeck.products.tables import read_stress_table
+    from demdeck.rundir.handle import run_dir_of
+
+    run = tmp_path / "run"
+    shutil.copytree(DATA / "breakage_run", run, ignore=shutil.ignore_patterns("study"))
+    after = last_crush_steps(run)
+    rounds = pd.read_csv(run / "breakage.csv")
+    for stage, step in after.items():
+        crushed = rounds[(rounds["stage"] == stage) & (rounds["crushed"] > 0)]
+        assert step == crushed["step"].max()
+    assert set(after) == {"load_4000psi", "load_8000psi"}
+    rd = run_dir_of(run)
+    gaps = platen_gaps(read_stress_table(run / "stress.parquet"), cell_geometry(rd.scene, rd.manifest, rd.path))
+    whole = stage_creep(gaps)
+    assert unstable_stages(whole) == ["load_4000psi", "load_8000psi"]
+    assert all(c["held_strain"] > 50 * CREEP_STRAIN_LIMIT for c in whole.values())
+    judged = stage_creep(gaps, after)
+    assert unstable_stages(judged) == [] and all(abs(c["held_strain"]) < CREEP_STRAIN_LIMIT for c in judged.values())
+    assert run_creep(rd, read_stress_table(run / "stress.parquet")) == judged   # what write_response records
