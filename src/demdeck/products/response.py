@@ -633,12 +633,18 @@ def response_table(run_dir: str | os.PathLike | RunDir, table: pd.DataFrame | No
     return out
 
 
+def _rounds(run_dir: Path) -> pd.DataFrame | None:
+    """The crush loop's rounds, breakage.csv (breakage/driver.py); None when the run wrote none."""
+    try:
+        return pd.read_csv(run_dir / BREAKAGE_CSV)
+    except (OSError, ValueError):
+        return None
+
+
 def _crushed_per_stage(run_dir: Path) -> dict[str, int]:
     """Grains crushed per stage, from breakage.csv (empty when the run wrote none)."""
-
-    try:
-        log = pd.read_csv(run_dir / BREAKAGE_CSV)
-    except (OSError, ValueError):
+    log = _rounds(run_dir)
+    if log is None:
         return {}
     return {str(k): int(v) for k, v in log.groupby("stage", sort=False)["crushed"].sum().items()}
 
@@ -647,12 +653,9 @@ def _lumped_to_stage(run_dir: Path) -> dict[str, tuple[float, float, float]]:
     """Per stage, the fines lumped out of the simulation up to its end (breakage.csv): (volume, sum of
     volume over diameter), and the volume of fines coats hold; empty when the run wrote none (or before
     the columns existed)."""
-    try:
-        log = pd.read_csv(run_dir / BREAKAGE_CSV)
-    except (OSError, ValueError):
-        return {}
+    log = _rounds(run_dir)
     columns = ["lumped_m3", "lumped_m3_per_m", "retained_m3"]
-    if not set(columns) <= set(log.columns):
+    if log is None or not set(columns) <= set(log.columns):
         return {}
     per = log.groupby("stage", sort=False)[columns].sum().cumsum()
     return {str(k): tuple(float(v[c]) for c in columns) for k, v in per.iterrows()}
@@ -789,9 +792,8 @@ def last_crush_steps(run_dir: Path) -> dict[str, int]:
     psi, sourced strength): over its 11 crush rounds the pack compacted 0.086 at held stress, and after the
     last round that crushed, 3.6e-4, which is below CREEP_STRAIN_LIMIT: the rounds' compaction is the
     crushing, and judged over them every crushing stage read as a drift."""
-    try:
-        log = pd.read_csv(run_dir / BREAKAGE_CSV, usecols=["stage", "step", "crushed"])
-    except (OSError, ValueError):
+    log = _rounds(run_dir)
+    if log is None:
         return {}
     crushed = log[log["crushed"] > 0]
     return {str(k): int(v) for k, v in crushed.groupby("stage", sort=False)["step"].max().items()}
