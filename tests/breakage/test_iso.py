@@ -60,3 +60,20 @@ def test_k_value_below_and_untested():
     assert out["k_value_psi"] is None and out["bound"] == "untested"
     out = k_value([2000], [math.nan])
     assert out["k_value_psi"] is None and out["bound"] == "untested"
+
+
+def test_a_crush_packs_fines_resolution_is_one_fragment_of_a_mean_grain(tmp_path):
+    """The least fines a crush pack can report, what a crush fit scores a pack with no fines at
+    (lab.calibrate.CaseValues): the recorded run's 160 grains split into two equal halves; an Apollonian
+    split's lightest piece is one of Soddy's hexlet."""
+    import json
+
+    from conftest import DATA
+    from demdeck.products.response import fines_resolution
+
+    assert fines_resolution(DATA / "breakage_run") == pytest.approx(0.5 / 160)
+    info = json.loads((DATA / "breakage_run" / "breakage.json").read_text())
+    (tmp_path / "breakage.json").write_text(json.dumps({**info, "fragment_model": "apollonian", "generations": 1}))
+    hexlet = (1 / 3) ** 3 / (2 * 0.5 ** 3 + 6 * (1 / 3) ** 3)
+    assert fines_resolution(tmp_path) == pytest.approx(hexlet / 160) and hexlet == pytest.approx(0.0784, abs=1e-4)
+    assert math.isnan(fines_resolution(tmp_path / "nothing"))

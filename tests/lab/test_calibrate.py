@@ -90,6 +90,7 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
     # stages unsettled at their caps): then it scores FAILED_OBJECTIVE and names the stresses it missed
     assert min(e["objective"] for e in evals) < calibrate.FAILED_OBJECTIVE
     assert all((e["objective"] < calibrate.FAILED_OBJECTIVE) == (e["unscored_stresses_psi"] == []) for e in evals)
+    assert all(e["floored_stresses_psi"] == [] for e in evals)          # a conductivity is never floored
     assert (out / "calibration.png").stat().st_size > 5_000
     assert len(list((out / "study" / "cases").iterdir())) == 2                  # one sweep case per evaluation
     proc = run_cli("lab", "calibrate", "--product", "CARBOBOND RCS 30/50", "--params", "friction", "--out",
@@ -116,6 +117,15 @@ def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_togethe
     zero = {LIGHT_20_40: lab[LIGHT_20_40], CAL: {7500.0: 0.0, 10000.0: 0.044}}
     assert calibrate.objective(zero, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
     assert calibrate._unscored(zero, rows, "fines_fraction", [LIGHT_20_40, CAL]) == {CAL: [7500.0]}
+    # ... unless the pack reports its resolution: no fines then scores as the most it can have made, "too
+    # strong", worse the further the lab's fines are above it, never as a pack that failed
+    strong = calibrate.CaseValues({7500.0: 0.0, 10000.0: 0.044}, [], {7500.0: 2e-4, 10000.0: 2e-4})
+    assert strong.scored() == {7500.0: 2e-4, 10000.0: 0.044} and strong.floored() == [7500.0]
+    floored = calibrate.objective({LIGHT_20_40: lab[LIGHT_20_40], CAL: strong.scored()}, rows, "fines_fraction")
+    assert floored == pytest.approx(math.log(2e-4 / 0.02) ** 2 / 4)
+    weaker = calibrate.CaseValues({7500.0: 0.0, 10000.0: 0.044}, [], {7500.0: 2e-3})
+    assert calibrate.objective({LIGHT_20_40: lab[LIGHT_20_40], CAL: weaker.scored()}, rows, "fines_fraction") < floored
+    assert calibrate._per_product({CAL: [7500.0], LIGHT_20_40: []}, [LIGHT_20_40, CAL]) == {CAL: [7500.0]}
     recorded = calibrate._values({CAL: {7500.0: 0.01}}, rows, "fines_fraction")      # calibration.json's rows
     assert [(v["product"], v["closure_stress_psi"], v["lab"], v["demdeck"]) for v in recorded] == [
         (LIGHT_20_40, 7500.0, 0.052, None), (LIGHT_20_40, 10000.0, 0.083, None), (CAL, 7500.0, 0.02, 0.01),

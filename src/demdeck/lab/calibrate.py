@@ -15,9 +15,12 @@ the proppant's sourced strength (crush: scene/materials.py STRENGTHS, so the fir
 every grain); a generation's candidates are the `[[cases]]` of one study per product run in FOLDER/study
 (local pool or Slurm, resumable: a case is keyed by its scene's hash, so a rerun finds its evaluations done).
 The objective is the mean squared log ratio over every product's rows, mean((ln(demdeck / lab))^2); a
-candidate with no positive value at a lab stress (a case that failed, no fines at all) scores
-FAILED_OBJECTIVE, and its evaluation in calibration.json lists those stresses (`unscored_stresses_psi`, per
-product). An answer is what the lab comparison takes (sweep.collect's `answer`, lab.compare.stage_answers):
+candidate with no positive value at a lab stress (a case that failed) scores FAILED_OBJECTIVE, and its
+evaluation in calibration.json lists those stresses (`unscored_stresses_psi`, per product). A crush pack that
+made no fines at all is scored at its resolution instead (products.response.fines_resolution: one fragment of
+a mean grain), the most fines it can have made: a zero says "too strong", and CMA-ES learns that side, where
+scored FAILED_OBJECTIVE it read the same as a pack crushed whole (its evaluation lists those stresses,
+`floored_stresses_psi`). An answer is what the lab comparison takes (sweep.collect's `answer`, lab.compare.stage_answers):
 a candidate with a stage that is no answer (its servo did not settle, or its pack kept compacting at held
 stress: its value is that of a pack stopped at its cap; or its grains still crushed in the last crush round
 allowed: its fines a lower bound) scores FAILED_OBJECTIVE like a failed case, and its
@@ -168,22 +171,47 @@ def objective(values: dict[str, dict[float, float]], rows: pd.DataFrame, quantit
     return sum(terms) / len(terms) if terms else FAILED_OBJECTIVE
 
 
-def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple, tuple[dict[float, float], list[str]]]:
-    """Each answered case's values of `quantity` per closure stress at its answered stages, and its stages
-    that are no answer (lab.compare.stage_answers), keyed by its values of the scene paths `keys`, in that
-    order."""
+@dataclass(frozen=True)
+class CaseValues:
+    """One candidate's answers for one product: its value of the fit's quantity per closure stress at its
+    answered stages, the stages that are no answer (lab.compare.stage_answers), and per stress of a crush
+    pack the least fines it can report (products.response.fines_resolution)."""
+    values: dict[float, float]
+    unanswered: list[str]
+    resolution: dict[float, float]
+
+    def scored(self) -> dict[float, float]:
+        """The values the objective reads: a crush pack's zero fines at its resolution (the most it can
+        have made), every other value as it is."""
+        return {s: self.resolution.get(s, v) if v == 0 else v for s, v in self.values.items()}
+
+    def floored(self) -> list[float]:
+        return [s for s, v in self.values.items() if v == 0 and s in self.resolution]
+
+
+NO_VALUES = CaseValues({}, [], {})
+
+
+def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple, CaseValues]:
+    """Each case's CaseValues, keyed by its values of the scene paths `keys`, in that order."""
     from demdeck.lab.compare import stage_answers
+    from demdeck.products.response import fines_resolution
+    from demdeck.sweep.state import CASES_DIR
 
     resp, left_out = stage_answers(study_dir)
-    out: dict[tuple, tuple[dict[float, float], list[str]]] = {}
+    out: dict[tuple, CaseValues] = {}
     if not len(resp):
         return out
     for key, g in resp.groupby(keys):
         key = key if isinstance(key, tuple) else (key,)
         ok = g[g["answer"]]
-        out[tuple(round(float(k), 12) for k in key)] = (
-            {float(s): float(v) for s, v in zip(ok["closure_stress_psi"], ok[quantity])},
-            [s for cid in dict.fromkeys(g["case_id"]) for s in left_out.get(str(cid), ([], ""))[0]])
+        stresses = [float(s) for s in ok["closure_stress_psi"]]
+        resolution = {} if quantity != QUANTITY["crush"] else {
+            s: r for s, cid in zip(stresses, ok["case_id"])
+            if (r := fines_resolution(Path(study_dir) / CASES_DIR / str(cid))) > 0}
+        out[tuple(round(float(k), 12) for k in key)] = CaseValues(
+            dict(zip(stresses, map(float, ok[quantity]))),
+            [s for cid in dict.fromkeys(g["case_id"]) for s in left_out.get(str(cid), ([], ""))[0]], resolution)
     return out
 
 
@@ -241,8 +269,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     while done < budget:
         xs = es.ask()[: budget - done]
         candidates = [{p.path: p.value(x[i]) for i, p in enumerate(params)} for x in xs]
-        got = [{} for _ in xs]          # per candidate: {product: {stress: value}}
-        bad = [[] for _ in xs]          # per candidate: its stages that are no answer
+        got = [{} for _ in xs]          # per candidate: {product: CaseValues}
         for info, folder, text in zip(infos, folders, texts):
             settings = [_with_step(c, text) for c in candidates]
             study = folder / f"generation_{len(history)}.toml"
@@ -250,17 +277,20 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
             run_generation(study, folder / STUDY_DIR)
             # keyed in the order of `params` on both sides (PARAMETERS' order is not --params' order)
             values = _case_values(folder / STUDY_DIR, quantity, [p.path for p in params])
-            for g, b, c in zip(got, bad, candidates):
-                g[info["product"]], stages = values.get(tuple(round(c[p.path], 12) for p in params), ({}, []))
-                b += stages if len(products) == 1 else [f"{info['product']}: {st}" for st in stages]
+            for g, c in zip(got, candidates):
+                g[info["product"]] = values.get(tuple(round(c[p.path], 12) for p in params), NO_VALUES)
+        bad = [[st if len(products) == 1 else f"{name}: {st}" for name, v in g.items() for st in v.unanswered]
+               for g in got]   # per candidate: its stages that are no answer
+        scored = [{name: v.scored() for name, v in g.items()} for g in got]
         # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it
-        fs = [FAILED_OBJECTIVE if b else objective(g, rows, quantity) for g, b in zip(got, bad)]
+        fs = [FAILED_OBJECTIVE if b else objective(g, rows, quantity) for g, b in zip(scored, bad)]
         done += len(xs)
         history.append({"generation": len(history), "evaluations": [
             {"params": {n: c[PARAMETERS[n].path] for n in names}, "objective": f,
-             "unscored_stresses_psi": _unscored(g, rows, quantity, products), "values": _values(g, rows, quantity),
-             "unsettled_stages": b}
-            for c, f, g, b in zip(candidates, fs, got, bad)]})
+             "unscored_stresses_psi": _unscored(sc, rows, quantity, products),
+             "floored_stresses_psi": _per_product({name: v.floored() for name, v in g.items()}, products),
+             "values": _values({name: v.values for name, v in g.items()}, rows, quantity), "unsettled_stages": b}
+            for c, f, g, sc, b in zip(candidates, fs, got, scored, bad)]})
         if len(xs) == popsize:
             es.tell(xs, fs)
         unsettled = sum(1 for b in bad if b)
@@ -291,8 +321,14 @@ def fit_products(calibration: dict) -> list[str]:
 def _unscored(values: dict, rows: pd.DataFrame, quantity: str, products: list[str]) -> list[float] | dict:
     """What calibration.json records of a candidate's missing values: the stresses (one product) or, per
     product, those of each product that misses one (several)."""
-    per = {p: unscored_stresses(values.get(p, {}), rows[rows["product"] == p], quantity) for p in products}
-    return per[products[0]] if len(products) == 1 else {p: s for p, s in per.items() if s}
+    return _per_product({p: unscored_stresses(values.get(p, {}), rows[rows["product"] == p], quantity)
+                         for p in products}, products)
+
+
+def _per_product(per: dict[str, list[float]], products: list[str]) -> list[float] | dict:
+    """calibration.json's form of a list of stresses per product: the list (one product), or the products
+    that have one (several)."""
+    return per.get(products[0], []) if len(products) == 1 else {p: s for p, s in per.items() if s}
 
 
 def _values(values: dict, rows: pd.DataFrame, quantity: str) -> list[dict]:

@@ -680,6 +680,21 @@ def crush_unfinished(run_dir: str | os.PathLike) -> list[str]:
     return [name for name, info in stages.items() if not info.get("finished", True)]
 
 
+def fines_resolution(run_dir: str | os.PathLike) -> float:
+    """The least fines fraction a crush of this pack can report (breakage.json): the lightest fragment of its
+    fragment layout (breakage/fragments.py) of a grain of the pack's mean mass, over the pack's mass. A stage
+    that reports no fines made fewer than that; NaN without breakage."""
+    from demdeck.breakage.fragments import layout
+
+    try:
+        info = json.loads((Path(run_dir) / BREAKAGE_JSON).read_text())
+        frag = layout(info.get("fragment_model", "equal"), info.get("fragments", 2), info.get("generations", 1))
+        grains = int(info["grains_first"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return math.nan
+    return float((frag.final ** 3).min()) / grains if grains > 0 else math.nan
+
+
 def core_too_small_sentence(response: pd.DataFrame, label: str) -> str | None:
     """One sentence on the settled rows of a response table (a run's, or a study's collected one) whose core
     box is too small (flow_basis "pack"), naming them by their `label` column ("stage", "case_id"); None
