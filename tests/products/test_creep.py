@@ -69,3 +69,28 @@ def test_a_crushing_stage_is_judged_after_its_last_crush_round(tmp_path):
     judged = stage_creep(gaps, after)
     assert unstable_stages(judged) == [] and all(abs(c["held_strain"]) < CREEP_STRAIN_LIMIT for c in judged.values())
     assert run_creep(rd, read_stress_table(run / "stress.parquet")) == judged   # what write_response records
+
+
+def test_a_drifting_stage_is_no_answer_to_the_k_value(tmp_path, monkeypatch):
+    """result.json's K-value reads the stages that are answers (ResponseNote.answers, the sweep's and the
+    lab's rule), not the servo's flag alone: a stage that drifted at held stress gives it no fines. The drift is
+    the real creep check with its limit below zero; the response table is the run's recorded one (the folder
+    keeps no dumps to make it again)."""
+    import json
+
+    from demdeck.products import response
+    from demdeck.products.tables import read_stress_table
+
+    run = tmp_path / "run"
+    shutil.copytree(DATA / "breakage_run", run, ignore=shutil.ignore_patterns("study"))
+    table = read_stress_table(run / "stress.parquet")
+    recorded = pd.read_csv(run / "response.csv")
+    monkeypatch.setattr(response, "response_table", lambda rd, t: recorded.copy())
+    response.write_response(run, table)
+    held = json.loads((run / "result.json").read_text())
+    assert held["unstable_stages"] == [] and held["k_value"]["k_value_psi"] is not None
+    monkeypatch.setattr(response, "CREEP_STRAIN_LIMIT", -1.0)
+    response.write_response(run, table)
+    drifted = json.loads((run / "result.json").read_text())
+    assert drifted["unstable_stages"] == ["load_4000psi", "load_8000psi"]
+    assert drifted["k_value"]["k_value_psi"] is None and drifted["k_value"] != held["k_value"]

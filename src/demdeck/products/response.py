@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -869,17 +869,16 @@ def _write_response(rd: RunDir, table: pd.DataFrame | None) -> tuple[pd.DataFram
     except (ParseError, OSError, ValueError, KeyError):
         growth = None
     creep = run_creep(rd, table)
-    k = unfinished = None
-    if rd.manifest.breakage is not None and not resp.empty:
-        from demdeck.breakage.iso import k_value
-
-        k = k_value(resp["closure_stress_psi"][resp["settled"]], resp["fines_fraction"][resp["settled"]])
-        unfinished = crush_unfinished(run_dir)
     note = ResponseNote(
         answer="none" if resp.empty else ("unsettled" if bad else "settled"), unsettled_stages=bad,
         capped_stages=sorted(rd.marks.capped), stage_ends=rd.marks.ends, growth=growth, creep=creep,
-        unstable_stages=unstable_stages(creep) if creep is not None else None, k_value=k,
-        crush_unfinished_stages=unfinished)
+        unstable_stages=unstable_stages(creep) if creep is not None else None)
+    if rd.manifest.breakage is not None and not resp.empty:
+        from demdeck.breakage.iso import k_value
+
+        ok = note.answers(resp)   # a stage that drifted at held stress is no answer to the K-value either
+        note = replace(note, k_value=k_value(resp["closure_stress_psi"][ok], resp["fines_fraction"][ok]),
+                       crush_unfinished_stages=crush_unfinished(run_dir))
     if rd.result is not None:
         write_response_note(rd, note)
     return resp, note

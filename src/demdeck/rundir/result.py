@@ -22,6 +22,7 @@ if TYPE_CHECKING:   # a hint only: the tables read a run directory without the s
     from demdeck.rundir.prepared import Prepared
 
 if TYPE_CHECKING:
+    import pandas as pd
     from demdeck.rundir.handle import RunDir
 
 
@@ -163,6 +164,13 @@ class ResponseNote:
     unstable_stages: list[str] | None = None
     k_value: dict | None = None
     crush_unfinished_stages: list[str] | None = None
+
+    def answers(self, table: pd.DataFrame) -> pd.Series:
+        """Which rows of the run's response `table` are answers, the one rule of the sweep's statistics, the
+        report, the lab comparison and the K-value: the servo settled and the stage is not among the drifting
+        `unstable_stages`."""
+        drifting = [str(s) for s in (self.unstable_stages or [])]
+        return table["settled"].astype(bool) & ~table["stage"].astype(str).isin(drifting)
 
     def as_json(self) -> dict:
         out = {"answer": self.answer, "unsettled_stages": self.unsettled_stages,

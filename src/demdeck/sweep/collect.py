@@ -39,7 +39,7 @@ import pandas as pd
 from demdeck.errors import DemError, StudyError
 from demdeck.sweep.state import CASES_DIR, SPECS_DIR, case_states, read_json, read_study_dir
 from demdeck.rundir.names import STRESS_PARQUET
-from demdeck.rundir.result import ResultFile, read_result
+from demdeck.rundir.result import ResponseNote, ResultFile, read_result
 
 COLLECTED = "collected"
 RESPONSE = "response"
@@ -235,11 +235,9 @@ def _responses(study_dir: Path, cases: pd.DataFrame, lead: list[str]) -> pd.Data
 
 
 def with_answer(table: pd.DataFrame, note) -> pd.DataFrame:
-    """A case's response `table` with the column ``answer`` (module docstring): its servo settled and the
-    stage is not among the drifting ``unstable_stages`` of `note`, the case's result.json response section
-    (rundir.result.ResponseNote; None where it has none)."""
-    drifting = [str(s) for s in ((note.unstable_stages if note is not None else None) or [])]
-    table["answer"] = table["settled"].astype(bool) & ~table["stage"].astype(str).isin(drifting)
+    """A case's response `table` with the column ``answer`` (module docstring): ResponseNote.answers of
+    `note`, the case's result.json response section (None where it has none: the servo's flag)."""
+    table["answer"] = (note if note is not None else ResponseNote(answer=None)).answers(table)
     return table
 
 
