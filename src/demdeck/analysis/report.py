@@ -211,7 +211,7 @@ class Crushing:
     """What a report shows of grain crushing, where some answered case crushes its grains and has fines in
     its response table: those cases, the (case, stage) pairs whose crush loop stopped at breakage.max_rounds
     with its last round still crushing (breakage.json stages[stage].finished false), each case's ISO 13503-2
-    K-value (breakage.iso.k_value over its settled stages, as result.json records it) and the fines sieves."""
+    K-value (breakage.iso.k_value over its stages that are answers, as result.json records it) and the fines sieves."""
     cases: set[str]
     unfinished: set[tuple[str, str]]
     k: dict[str, dict]
@@ -626,11 +626,11 @@ def _k_line(k: dict, lower: list[str]) -> str:
         first = k.get("first_stress_psi")
         text = f"below {psi_text(first)} (already the lowest stress tested made more fines)" if first else "untested"
     elif k.get("k_value_psi") is None:
-        text = "untested (no settled loading stage)"
+        text = "untested (no loading stage is an answer)"
     else:
         text = psi_text(k["k_value_psi"]) + (" or more (no stress 1000 psi higher was tested)"
                                              if k.get("bound") == "at_least" else "")
-    line = f"\nK-value ({limit}, settled stages): {text}\n"
+    line = f"\nK-value ({limit}, over the stages that are answers): {text}\n"
     if lower:
         line += (f"Fines of stage(s) {', '.join(lower)} are a lower bound: the crush loop reached "
                  f"breakage.max_rounds while its last round still crushed grains (more rounds only add fines, "
