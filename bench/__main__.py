@@ -21,6 +21,7 @@ BENCHES = {
     "pore_response": "bench.bench_pore_response",
     "precision": "bench.bench_precision",
     "timestep_extremes": "bench.timestep.extremes",
+    "phase_timestep": "bench.phase_timestep",
 }
 
 
