@@ -91,6 +91,7 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
     assert min(e["objective"] for e in evals) < calibrate.FAILED_OBJECTIVE
     assert all((e["objective"] < calibrate.FAILED_OBJECTIVE) == (e["unscored_stresses_psi"] == []) for e in evals)
     assert all(e["floored_stresses_psi"] == [] for e in evals)          # a conductivity is never floored
+    assert result["complete"] is True and result["budget"] == 2
     assert (out / "calibration.png").stat().st_size > 5_000
     assert len(list((out / "study" / "cases").iterdir())) == 2                  # one sweep case per evaluation
     proc = run_cli("lab", "calibrate", "--product", "CARBOBOND RCS 30/50", "--params", "friction", "--out",

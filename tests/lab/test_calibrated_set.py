@@ -66,6 +66,24 @@ def test_a_wrong_calibration_is_one_sentence(material, message):
         scene_from_dict(_scene_data(**material))
 
 
+def test_a_fit_stopped_part_way_is_no_calibrated_set(tmp_path, monkeypatch):
+    """calibrate writes calibration.json after every generation, `complete` false until its budget is spent:
+    copied into the shipped sets, such a file is refused in one sentence."""
+    import json
+
+    c = materials.calibration(NAME)
+    (tmp_path / "stopped.json").write_text(json.dumps({**c, "complete": False}))
+    (tmp_path / "finished.json").write_text(json.dumps({**c, "complete": True}))
+    monkeypatch.setattr(materials, "CALIBRATIONS_DIR", tmp_path)
+    materials.calibration.cache_clear()
+    try:
+        assert materials.calibration("finished")["complete"] is True
+        with pytest.raises(SceneError, match="material.calibration 'stopped' is a fit stopped before its budget"):
+            scene_from_dict(_scene_data(calibration="stopped"))
+    finally:
+        materials.calibration.cache_clear()
+
+
 def test_lab_scene_selects_the_calibrated_set_and_its_time_step(tmp_path):
     from conftest import run_cli
     from demdeck.scene.load import load_scene

@@ -28,7 +28,9 @@ evaluation names those stages (`unsettled_stages`; "PRODUCT: STAGE" when the fit
 
 Writes DIR/calibration.json (the best parameters, every evaluation per generation with its objective and its
 value at each lab row, the lab rows used, the budget and seed, whether the grains crushed, the date and
-demdeck's version) and DIR/calibration.png (the objective per generation).
+demdeck's version) and DIR/calibration.png (the objective per generation) after every generation, so that a
+fit stopped part-way keeps what it found: `complete` is false until the budget is spent, and such a file is
+no calibrated set (scene/materials.py refuses it).
 """
 
 from __future__ import annotations
@@ -265,7 +267,15 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
         x0 = x0 + [0.5]
     es = cma.CMAEvolutionStrategy(x0, 0.3, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
                                             "maxfevals": budget, "verbose": -9})
-    history, done = [], 0
+    fixed = {"product": products[0]} if len(products) == 1 else {"products": products}
+    fixed |= {"proppant": infos[0]["material"], "test": test, "quantity": quantity,
+              "objective": "mean((ln(demdeck/lab))^2)",
+              "parameters": {n: {"path": PARAMETERS[n].path, "range": [PARAMETERS[n].lo, PARAMETERS[n].hi],
+                                 "log": PARAMETERS[n].log, "why": PARAMETERS[n].why} for n in names},
+              "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
+              "budget": budget, "popsize": popsize, "seed": seed, "lateral_grains": lateral_grains,
+              "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__}
+    history, done, result = [], 0, {}
     while done < budget:
         xs = es.ask()[: budget - done]
         candidates = [{p.path: p.value(x[i]) for i, p in enumerate(params)} for x in xs]
@@ -298,18 +308,12 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
             + (f"; {unsettled} unsettled (a stage did not settle, kept compacting at held stress or still "
                f"crushed in its last crush round), scored "
                f"{FAILED_OBJECTIVE:g} like a failed case" if unsettled else ""))
-    best = min((e for g in history for e in g["evaluations"]), key=lambda e: e["objective"])
-    one = {"product": products[0]} if len(products) == 1 else {"products": products}
-    result = {**one, "proppant": infos[0]["material"], "test": test, "quantity": quantity,
-              "objective": "mean((ln(demdeck/lab))^2)",
-              "best": best, "parameters": {n: {"path": PARAMETERS[n].path, "range": [PARAMETERS[n].lo, PARAMETERS[n].hi],
-                                               "log": PARAMETERS[n].log, "why": PARAMETERS[n].why} for n in names},
-              "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
-              "budget": budget, "popsize": popsize, "seed": seed, "lateral_grains": lateral_grains,
-              "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__,
-              "date": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"), "history": history}
-    write_json_atomic(out / CALIBRATION_JSON, result)
-    _figure(history, out / FIGURE, " + ".join(products))
+        # written after every generation, so a fit stopped part-way keeps what it found ("complete": false)
+        result = {**fixed, "history": history, "complete": done >= budget,
+                  "best": min((e for g in history for e in g["evaluations"]), key=lambda e: e["objective"]),
+                  "date": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
+        write_json_atomic(out / CALIBRATION_JSON, result)
+        _figure(history, out / FIGURE, " + ".join(products))
     return result
 
 

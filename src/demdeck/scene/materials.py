@@ -305,7 +305,11 @@ def calibration(name: str) -> dict:
     names = calibration_names()
     if name not in names:
         raise ValueError(f"material.calibration must be one of {', '.join(names) or '(none shipped)'} (got {name!r})")
-    return json.loads((CALIBRATIONS_DIR / f"{name}.json").read_text(encoding="utf-8"))
+    c = json.loads((CALIBRATIONS_DIR / f"{name}.json").read_text(encoding="utf-8"))
+    if c.get("complete") is False:   # written before `complete` existed: a finished fit
+        raise ValueError(f"material.calibration {name!r} is a fit stopped before its budget was spent "
+                         f"(calibration.json `complete` false): run it to its end before shipping it")
+    return c
 
 
 def calibrated_values(name: str) -> tuple[str, dict[str, float | bool]]:
