@@ -404,19 +404,40 @@ def _study_text(settings: list[dict], engine: str, stresses: list[float] = ()) -
 
 
 def _figure(history: list[dict], path: Path, product: str) -> None:
+    """The objective of every evaluation per generation (whole generations on the x axis, a generation's
+    evaluations spread about it in their order): scored ones as
+    dots, those scored at a crush pack's resolution (no fines) as open circles, failed or unsettled ones as
+    crosses at FAILED_OBJECTIVE; the best so far as a line. The products go on lines of their own."""
+    from matplotlib.ticker import MaxNLocator
+
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.0, 3.8))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    kinds = {"scored": dict(marker="o", color="tab:gray", alpha=0.7, linestyle="none"),
+             "no fines: at the pack's resolution": dict(marker="o", markerfacecolor="none", color="tab:orange",
+                                                          linestyle="none"),
+             f"failed or no answer (scored {FAILED_OBJECTIVE:g})": dict(marker="x", color="tab:red",
+                                                                         linestyle="none")}
+    points: dict[str, tuple[list, list]] = {k: ([], []) for k in kinds}
     for g in history:
-        fs = [e["objective"] for e in g["evaluations"]]
-        ax.plot([g["generation"]] * len(fs), fs, "o", color="tab:gray", alpha=0.6)
+        n = len(g["evaluations"])
+        for i, e in enumerate(g["evaluations"]):
+            kind = (list(kinds)[2] if e["objective"] >= FAILED_OBJECTIVE else
+                    list(kinds)[1] if e.get("floored_stresses_psi") else list(kinds)[0])
+            # spread a generation's evaluations a little along x, so that equal objectives stay countable
+            points[kind][0].append(g["generation"] + 0.25 * (i - (n - 1) / 2) / max(n - 1, 1))
+            points[kind][1].append(e["objective"])
+    for kind, (x, y) in points.items():
+        if x:
+            ax.plot(x, y, label=kind, **kinds[kind])
     best = [min(e["objective"] for e in g["evaluations"]) for g in history]
     ax.plot(range(len(best)), [min(best[: k + 1]) for k in range(len(best))], "-", color="tab:blue",
             label="best so far")
     ax.set_yscale("log")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")
     ax.set_ylabel("mean (ln(demdeck / lab))²")
-    ax.set_title(f"{product}: CMA-ES calibration", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.set_title("CMA-ES calibration on\n" + product.replace(" + ", "\n"), fontsize=9)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
