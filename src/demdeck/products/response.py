@@ -52,7 +52,7 @@ __all__ = ["RESPONSE_SCHEMA", "CORE_MARGIN_DIAMETERS", "CORE_MIN_DIAMETERS", "RA
            "pack_solid_fraction", "pack_areal_concentration_kg_m2", "platen_embedment", "core_box", "core_sides_diameters",
            "core_too_small_sentence", "stage_pack", "pore_scale",
            "PORE_SCALE_RESOLUTION", "predicted_pore_seconds", "response_table", "write_response", "unsettled_stages",
-           "stage_creep", "unstable_stages"]
+           "stage_creep", "unstable_stages", "run_creep", "last_crush_steps", "crush_unfinished", "fines_resolution"]
 
 #: the core box stays this many largest grain diameters away from every wall and platen
 CORE_MARGIN_DIAMETERS = 2.0
