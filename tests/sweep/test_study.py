@@ -149,31 +149,36 @@ def test_resume_after_sigkill_of_the_driver(tmp_path):
     # about a second, and on an idle machine both running cases could finish between the look and the kill)
     study = write_study(tmp_path, TINY + '[sweep]\n"insertion.seed" = [11, 13, 17, 19]\n'
                                          '"stages[load].until" = ["duration"]\n"stages[load].duration_s" = [0.008]\n')
-    out = tmp_path / "sweep"
-    proc = sweep_proc(study, out, "--jobs", "2")
-
-    def two_done_and_two_running():
+    def two_done_and_two_running(out):
         done = [k for k, v in _outcomes(out).items() if v["state"] == "done"]
         running = [p for p in (out / ".running").glob("*.json")] if (out / ".running").is_dir() else []
         started = [p for p in running if (out / "cases" / p.stem / "outputs.json").exists()
                    and json.loads(p.read_text()).get("children")]
         return len(done) >= 2 and started and (done, [p.stem for p in started])
 
-    done, half = wait_for(two_done_and_two_running, 90, "2 finished cases and a running one")
-    before = {k: v for k, v in _outcomes(out).items() if k in done}
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(timeout=10)
-    proc.stdout.close()
-    proc.stderr.close()
-    # workers die with the driver and take their engines with them
-    wait_for(lambda: not engines_in(out) and all(s.state != "running" for s in case_states(out).values()),
-             15, "the workers and engines of the killed sweep to die")
-    states = case_states(out)
-    done_now = {k for k, s in states.items() if s.state == "done"}
-    # nothing finished is lost; a case may also have finished between the snapshot and the kill
-    assert set(done) <= done_now, {k: (s.state, s.detail) for k, s in states.items()}
-    interrupted = [h for h in half if h not in done_now]
-    assert interrupted, "every running case finished before the kill landed; nothing was half-written"
+    # the scenario needs a kill that lands while a case is half-written; on a loaded machine a running case can
+    # be in its last milliseconds when seen (its tables being written) and finish before the kill lands, and
+    # then the kill interrupted nothing: that attempt is not the scenario, so it is run again (at most 3 times)
+    for attempt in range(3):
+        out = tmp_path / f"sweep{attempt}"
+        proc = sweep_proc(study, out, "--jobs", "2")
+        done, half = wait_for(lambda: two_done_and_two_running(out), 90, "2 finished cases and a running one")
+        before = {k: v for k, v in _outcomes(out).items() if k in done}
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        proc.stderr.close()
+        # workers die with the driver and take their engines with them
+        wait_for(lambda: not engines_in(out) and all(s.state != "running" for s in case_states(out).values()),
+                 15, "the workers and engines of the killed sweep to die")
+        states = case_states(out)
+        done_now = {k for k, s in states.items() if s.state == "done"}
+        # nothing finished is lost; a case may also have finished between the snapshot and the kill
+        assert set(done) <= done_now, {k: (s.state, s.detail) for k, s in states.items()}
+        interrupted = [h for h in half if h not in done_now]
+        if interrupted:
+            break
+    assert interrupted, "in 3 attempts every running case finished before the kill landed; nothing was half-written"
     for h in interrupted:
         assert states[h].state == "pending" and states[h].detail == "interrupted", (states[h].state, states[h].detail)
         assert not (out / "cases" / h / CASE_JSON).exists()
