@@ -62,7 +62,8 @@ def _print_comparison(lab_dir) -> int:
 
     comp = compare.compare(lab_dir)
     print(comp.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"\n{comp.concentration_text()}\n{lab_dir}/{compare.COMPARISON}: {compare.MEANING}")
+    meaning = compare.MEANING[compare.read_meta(lab_dir)["test"]]
+    print(f"\n{comp.concentration_text()}\n{lab_dir}/{compare.COMPARISON}: {meaning}")
     for line in comp.left_out:   # stages that are no answer: blank or fewer replicates in the table
         print(f"not an answer: {line}", file=sys.stderr)
     return 0

@@ -52,12 +52,18 @@ CRUSH_TOP_PSI = 14000.0
 #: fit"), a cell 2 across jams as its grains grow, its grains carrying 1.6-3.8 GPa at the end of the fill stage
 #: (CARBO lightweight 40/70 and 20/40), so grains crush before any load; 3 across: 0.8-4 MPa, as at 4 across
 CRUSH_MIN_LATERAL_GRAINS = 3
-#: what the comparison means, said once under its table and figure
-MEANING = ("demdeck's conductivity is a dry Kozeny-Carman estimate on the settled pack at each stress, "
-           "minutes after loading; the lab's is a long-term wet flow test (ISO 13503-5:2006 holds each stress 50 "
-           "hours; 2 % KCl at 250 F on the sheets here) "
-           "between sandstone cores, where grains embed, creep and shed fines that demdeck does not model yet, "
-           "so read the ratio's trend with stress as well as its level.")
+#: what the comparison means, per test, said once under its table and figure
+MEANING = {
+    "conductivity": ("demdeck's conductivity is a dry Kozeny-Carman estimate on the settled pack at each stress, "
+                     "minutes after loading; the lab's is a long-term wet flow test (ISO 13503-5:2006 holds each "
+                     "stress 50 hours; 2 % KCl at 250 F on the sheets here) between sandstone cores, where grains "
+                     "embed, creep and shed fines that demdeck does not model yet, so read the ratio's trend with "
+                     "stress as well as its level."),
+    "crush": ("demdeck's fines are the mass below the grade's lower sieve of a fresh pack at each stress, loaded "
+              "once and held until no grain crushes (at most breakage.max_rounds crush rounds); the lab's are "
+              "sieved after the standard's load and hold (ISO 13503-2; the sheets here state no loading rate or "
+              "hold time)."),
+}
 
 
 @dataclass(frozen=True)
