@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from conftest import requires_liggghts, run_cli
+from demdeck.lab import compare
 from demdeck.lab.compare import COMPARISON_COLUMNS, conductivity_stresses, product
 from demdeck.lab.protocols import CRUSH_MAX_ROUNDS
 from demdeck.scene.load import load_scene
@@ -85,6 +86,13 @@ def test_lab_run_compares_every_lab_stress_at_2_lb_ft2(lab_run):
     resp = pd.concat(pd.read_csv(p) for p in (out / "study" / "cases").glob("*/response.csv"))
     assert (resp["pack_areal_concentration_kg_m2"] / 9.765 - 1).abs().max() < 0.05
     assert "pack areal concentration" in proc.stdout
+    assert compare.MEANING["conductivity"] in proc.stdout.replace("\n", " ")
+
+
+def test_every_lab_test_says_what_its_comparison_means():
+    """The note under a comparison is its own test's (a crush table once carried the conductivity caveat)."""
+    assert set(compare.MEANING) == set(compare.TEST_QUANTITIES)
+    assert "fines" in compare.MEANING["crush"] and "Kozeny" not in compare.MEANING["crush"]
 
 
 @requires_liggghts
