@@ -669,13 +669,20 @@ def _first_crush_step(run_dir: Path) -> int | None:
         return None
 
 
+def _summary(run_dir: str | os.PathLike) -> dict | None:
+    """The crush loop's totals, breakage.json (breakage/driver.py); None when the run wrote none."""
+    try:
+        info = json.loads((Path(run_dir) / BREAKAGE_JSON).read_text())
+    except (OSError, ValueError):
+        return None
+    return info if isinstance(info, dict) else None
+
+
 def crush_unfinished(run_dir: str | os.PathLike) -> list[str]:
     """Stages whose crush loop reached breakage.max_rounds while its last round still crushed grains
     (breakage.json); empty without breakage."""
-
-    try:
-        stages = json.loads((Path(run_dir) / BREAKAGE_JSON).read_text())["stages"]
-    except (OSError, ValueError, KeyError):
+    stages = (_summary(run_dir) or {}).get("stages")
+    if not isinstance(stages, dict):
         return []
     return [name for name, info in stages.items() if not info.get("finished", True)]
 
@@ -686,11 +693,11 @@ def fines_resolution(run_dir: str | os.PathLike) -> float:
     that reports no fines made fewer than that; NaN without breakage."""
     from demdeck.breakage.fragments import layout
 
-    try:
-        info = json.loads((Path(run_dir) / BREAKAGE_JSON).read_text())
+    info = _summary(run_dir)
+    try:   # breakage.json of runs before the Apollonian layout holds no fragment_model: they split in two
         frag = layout(info.get("fragment_model", "equal"), info.get("fragments", 2), info.get("generations", 1))
         grains = int(info["grains_first"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (AttributeError, ValueError, KeyError, TypeError):
         return math.nan
     return float((frag.final ** 3).min()) / grains if grains > 0 else math.nan
 
