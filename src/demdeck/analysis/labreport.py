@@ -1,6 +1,6 @@
 """The part of `demdeck report` that leads a lab directory's report: the product's lab values and demdeck's
 answers (mean ± sample standard deviation over the replicates) on one figure, the ratio table, and what
-the comparison means for its test (lab.compare.MEANING)."""
+the comparison means for its test (lab.compare.Comparison.meaning)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def lab_sections(lab_dir: Path, fig_dir: Path) -> list[tuple[str, str, object]]:
         ("h2", f"Against the lab: {name}, {meta['test']} test ({meta['role']} product)", _cells(df)),
         ("p", f"One row per lab value of the product ({lab.COMPARISON}); demdeck: the mean over the replicates "
               f"whose stage settled at that closure stress, ± their sample standard deviation; ratio = "
-              f"demdeck / lab; {comp.concentration_text()}. {lab.MEANING[meta['test']]} Sources and test conditions: `demdeck lab data`.", None)]
+              f"demdeck / lab; {comp.concentration_text()}. {comp.meaning} Sources and test conditions: `demdeck lab data`.", None)]
     if comp.left_out:   # stages that are no answer: the blank cells and the fewer replicates above
         sections.append(("p", "Left out of the comparison as no answer (lab.compare.stage_answers): "
                               + "; ".join(comp.left_out) + ".", None))

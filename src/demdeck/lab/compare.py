@@ -71,7 +71,13 @@ class Comparison:
     table: pd.DataFrame                 # COMPARISON_COLUMNS, one row per lab value
     concentration_kg_m2: float          # the packs' measured areal concentration (mean over settled stages)
     target_kg_m2: float                 # the test's (2 lb/ft2 conductivity, 4 lb/ft2 crush)
+    test: str                           # "conductivity" or "crush" (lab.json)
     left_out: tuple[str, ...] = ()      # one sentence per case whose stages are no answer (stage_answers)
+
+    @property
+    def meaning(self) -> str:
+        """What the comparison means, said once under its table and figure (MEANING of its test)."""
+        return MEANING[self.test]
 
     def concentration_text(self) -> str:
         if not math.isfinite(self.concentration_kg_m2):
@@ -242,7 +248,7 @@ def compare(lab_dir: str | Path) -> Comparison:
     atomic_write(lab_dir / COMPARISON, lambda tmp: df.to_csv(tmp, index=False))
     conc = settled.get("pack_areal_concentration_kg_m2", pd.Series(dtype=float))
     target = CONDUCTIVITY_CONCENTRATION_KG_M2 if meta["test"] == "conductivity" else CRUSH_CONCENTRATION_KG_M2
-    return Comparison(df, float(conc.mean()) if len(conc) else math.nan, target,
+    return Comparison(df, float(conc.mean()) if len(conc) else math.nan, target, meta["test"],
                       tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()))
 
 
