@@ -33,6 +33,7 @@ import shutil
 import statistics
 import subprocess
 import tempfile
+import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -93,8 +94,6 @@ def _render(out: Path, seed: int) -> None:
 
 def _run(run_dir: Path) -> dict:
     """Run the deck in `run_dir` with LIGGGHTS; its CPU and wall seconds, steps and response per stage."""
-    import time
-
     from demdeck.products.response import write_response
 
     start = time.perf_counter()
@@ -103,7 +102,7 @@ def _run(run_dir: Path) -> dict:
                                 stderr=subprocess.STDOUT)
         _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - start
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    proc.returncode = os.waitstatus_to_exitcode(status)   # reaped here, for its rusage: Popen must know
     if proc.returncode:
         raise SystemExit(f"phase_timestep: LIGGGHTS failed in {run_dir} (exit {proc.returncode}; screen.txt)")
     ends = re.findall(r"ends at step (\d+)", (run_dir / "screen.txt").read_text())

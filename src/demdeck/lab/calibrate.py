@@ -188,6 +188,7 @@ class CaseValues:
         return {s: self.resolution.get(s, v) if v == 0 else v for s, v in self.values.items()}
 
     def floored(self) -> list[float]:
+        """The stresses scored at their resolution (calibration.json `floored_stresses_psi`)."""
         return [s for s, v in self.values.items() if v == 0 and s in self.resolution]
 
 
@@ -275,7 +276,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
               "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
               "budget": budget, "popsize": popsize, "seed": seed, "lateral_grains": lateral_grains,
               "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__}
-    history, done, result = [], 0, {}
+    history, done = [], 0
     while done < budget:
         xs = es.ask()[: budget - done]
         candidates = [{p.path: p.value(x[i]) for i, p in enumerate(params)} for x in xs]
@@ -412,17 +413,17 @@ def _figure(history: list[dict], path: Path, product: str) -> None:
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    kinds = {"scored": dict(marker="o", color="tab:gray", alpha=0.7, linestyle="none"),
-             "no fines: at the pack's resolution": dict(marker="o", markerfacecolor="none", color="tab:orange",
-                                                          linestyle="none"),
-             f"failed or no answer (scored {FAILED_OBJECTIVE:g})": dict(marker="x", color="tab:red",
-                                                                         linestyle="none")}
+    scored, floored, failed = ("scored", "no fines: at the pack's resolution",
+                               f"failed or no answer (scored {FAILED_OBJECTIVE:g})")
+    kinds = {scored: dict(marker="o", color="tab:gray", alpha=0.7, linestyle="none"),
+             floored: dict(marker="o", markerfacecolor="none", color="tab:orange", linestyle="none"),
+             failed: dict(marker="x", color="tab:red", linestyle="none")}
     points: dict[str, tuple[list, list]] = {k: ([], []) for k in kinds}
     for g in history:
         n = len(g["evaluations"])
         for i, e in enumerate(g["evaluations"]):
-            kind = (list(kinds)[2] if e["objective"] >= FAILED_OBJECTIVE else
-                    list(kinds)[1] if e.get("floored_stresses_psi") else list(kinds)[0])
+            kind = (failed if e["objective"] >= FAILED_OBJECTIVE else
+                    floored if e.get("floored_stresses_psi") else scored)
             # spread a generation's evaluations a little along x, so that equal objectives stay countable
             points[kind][0].append(g["generation"] + 0.25 * (i - (n - 1) / 2) / max(n - 1, 1))
             points[kind][1].append(e["objective"])

@@ -306,7 +306,7 @@ def calibration(name: str) -> dict:
     if name not in names:
         raise ValueError(f"material.calibration must be one of {', '.join(names) or '(none shipped)'} (got {name!r})")
     c = json.loads((CALIBRATIONS_DIR / f"{name}.json").read_text(encoding="utf-8"))
-    if c.get("complete") is False:   # written before `complete` existed: a finished fit
+    if c.get("complete") is False:   # a file without `complete` predates it and is a finished fit
         raise ValueError(f"material.calibration {name!r} is a fit stopped before its budget was spent "
                          f"(calibration.json `complete` false): run it to its end before shipping it")
     return c
