@@ -17,7 +17,8 @@ twice its standard error (the seeds' sd over sqrt(n) of both sides) and a verdic
 within it (the whole +-2 SE interval inside the aim), outside it, or not resolved by n seeds.
 `BENCH_SWEEP=1` adds the two 3 x 3 sweeps (several minutes each), `BENCH_REPEATS=N` sets the seeds (default 3).
 `BENCH_B_SET="KEY=VALUE ..."` runs B with these overrides too (a setting measured before it ships, e.g.
-`walls.servo.approach_vel_max_m_s=2.0`).
+`walls.servo.approach_vel_max_m_s=2.0`); its section is `time_to_answer_b_set`, so that the shipped
+settings' section stays. `BENCH_VARIANT_ONLY=1` leaves the blend out (the variant is the issue's aim).
 
 `python -m bench time_to_answer`.
 """
@@ -194,11 +195,12 @@ def main() -> None:
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        shipped = _pairs(tmp, "s", seeds, [])
+        only = bool(os.environ.get("BENCH_VARIANT_ONLY"))
+        shipped = None if only else _pairs(tmp, "s", seeds, [])
         variant = _pairs(tmp, "v", seeds, list(VARIANT))
         load1 = os.getloadavg()[0]
         body = [
-            "## Time to answer",
+            "## Time to answer" + (f", B with {' '.join(B_SET)}" if B_SET else ""),
             "",
             f"Reference (A: `{REFERENCE.relative_to(ROOT)}`, random insertion at 0.35, fixed stage durations, kp 1) "
             f"against shipped (B: `{SHIPPED.relative_to(ROOT)}`, grown dense start, stages that end when the servo "
@@ -211,14 +213,15 @@ def main() -> None:
             "",
         ]
         verdicts = []
-        for title, (ra, rb) in (("The shipped scene (30/70 blend of 0.3 / 0.4 mm silica sand)", shipped),
-                                ("The variant (resin-coated sand, monodisperse 0.4 mm: a sweep case)", variant)):
+        scenes = (("The shipped scene (30/70 blend of 0.3 / 0.4 mm silica sand)", shipped),
+                  ("The variant (resin-coated sand, monodisperse 0.4 mm: a sweep case)", variant))
+        for title, (ra, rb) in ((t, r) for t, r in scenes if r is not None):
             lines, speedup, worst = scene_part(title, ra, rb)
             body += lines + [""]
             verdicts.append(f"{title.split(' (')[0]}: {speedup:.2f}x, porosity_core within {worst:.4f} "
                             f"({'met' if speedup >= AIM_SPEEDUP and worst <= AIM_POROSITY else 'missed'})")
         body += ["Against the aim: " + "; ".join(verdicts) + "."]
-        if os.environ.get("BENCH_CONVERGED"):
+        if os.environ.get("BENCH_CONVERGED") and shipped is not None:
             body += [""] + converged_part(tmp, seeds, [r[1] for r in shipped[0]], [r[1] for r in shipped[1]],
                                           [r[0] for r in shipped[1]])
         if os.environ.get("BENCH_SWEEP"):
@@ -226,9 +229,11 @@ def main() -> None:
             body += ["", f"The 3 x 3 sweep (studies/proppant_sweep.toml on each base, 2 workers, one after the other): "
                          f"engine seconds of all cases, reference {sweep[0]:.0f} s, shipped {sweep[1]:.0f} s: "
                          f"{sweep[0] / sweep[1]:.2f}x."]
-    flags = " ".join(f"{k}=1" for k in ("BENCH_CONVERGED", "BENCH_SWEEP") if os.environ.get(k))
+    flags = " ".join(f"{k}=1" for k in ("BENCH_CONVERGED", "BENCH_SWEEP", "BENCH_VARIANT_ONLY") if os.environ.get(k))
     flags += f' BENCH_B_SET="{" ".join(B_SET)}"' if B_SET else ""
-    write_section("time_to_answer", "\n".join(body), f"{flags} python -m bench time_to_answer".strip())
+    flags += f" BENCH_REPEATS={repeats}" if repeats != 3 else ""
+    write_section("time_to_answer" + ("_b_set" if B_SET else ""), "\n".join(body),
+                  f"{flags} python -m bench time_to_answer".strip())
 
 
 if __name__ == "__main__":

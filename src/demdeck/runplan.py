@@ -7,6 +7,7 @@ warnings the validator reports before a run.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from demdeck.physics import (DENSE_PACK_MAX_FRACTION, INERTIAL_NUMBER_LIMIT, MIN_STEPS_PER_CONTACT,
                              PACK_COORDINATION, PACK_SOLID_FRACTION, damping_ratio, effective_modulus,
@@ -126,15 +127,17 @@ def grow_factor(scene: Scene) -> float:
 
 
 def grow_steps(scene: Scene, dt: float) -> tuple[int, int]:
-    """(growth, relaxation) steps of method "grow" ((0, 0) otherwise): the largest radius grows by
-    r (1 - 1/g) at GROW_SPEED_FRACTION of the servo's top speed, rounded up to 100 steps; relaxation
-    RELAX_FRACTION of that (at least 100). The scene's grow_steps / relax_steps win."""
+    """(growth, relaxation) steps of method "grow" ((0, 0) otherwise), at the loose phases' step
+    (phase_timesteps of the scene's `dt`): the largest radius grows by r (1 - 1/g) at GROW_SPEED_FRACTION
+    of the servo's top speed, rounded up to 100 steps; relaxation RELAX_FRACTION of that (at least 100).
+    The scene's grow_steps / relax_steps win."""
     ins = scene.insertion
     if ins.method != "grow":
         return 0, 0
     speed = GROW_SPEED_FRACTION * (scene.walls.servo.vel_max_m_s if scene.walls.servo is not None else 1.0)
     dr = max(scene.particles.diameters_m) / 2 * (1.0 - 1.0 / grow_factor(scene))
-    g = ins.grow_steps if ins.grow_steps is not None else max(100, 100 * math.ceil(dr / (speed * dt) / 100))
+    loose = phase_timesteps(scene, dt).loose
+    g = ins.grow_steps if ins.grow_steps is not None else max(100, 100 * math.ceil(dr / (speed * loose) / 100))
     r = ins.relax_steps if ins.relax_steps is not None else max(100, 100 * math.ceil(RELAX_FRACTION * g / 100))
     return g, r
 
@@ -238,13 +241,15 @@ def stage_windows(scene: Scene, dt: float) -> list[dict]:
     """Each stage's planned steps and step window (first_step, last_step] as both decks would run them
     to the end: a settling stage's window is its cap (it ends earlier once settled; the log says where,
     rundir/markers.py stage_ends). The first stage starts after the growth of method "grow" (start_steps).
-    A settling stage also has `settle` (window steps, output interval, tolerance, plateau steps)."""
+    A settling stage also has `settle` (window steps, output interval, tolerance, plateau steps); `dt_s`
+    is the stage's time step (phase_timesteps: the first loading stage's after its approach)."""
     out, step = [], start_steps(scene, dt)
-    for st, (name, n) in zip(scene.stages, stage_steps(scene, dt)):
+    phases = phase_timesteps(scene, dt)
+    for st, (name, n), dt_k in zip(scene.stages, stage_steps(scene, dt), phases.stages):
         w = dict(name=name, steps=n, first_step=step, last_step=step + n,
-                 target_stress_pa=st.target_stress_pa, settle=None)
+                 target_stress_pa=st.target_stress_pa, settle=None, dt_s=dt_k)
         if st.settles:
-            win, plat = settle_window_steps(scene, st, dt), plateau_steps(scene, st, dt)
+            win, plat = settle_window_steps(scene, st, dt_k), plateau_steps(scene, st, dt_k)
             w["settle"] = dict(window_steps=win, every=scene.outputs.every_steps, chunks=win // scene.outputs.every_steps,
                                tolerance=st.settle_tolerance, plateau_steps=min(plat, n))
         out.append(w)
@@ -253,9 +258,10 @@ def stage_windows(scene: Scene, dt: float) -> list[dict]:
 
 
 def stage_steps(scene: Scene, dt: float) -> list[tuple[str, int]]:
-    """(name, planned steps) per stage: fixed lengths, and the caps of settling stages."""
-    return [(s.name, s.steps if s.steps is not None else max(1, round(s.length_s / dt)))
-            for s in scene.stages]
+    """(name, planned steps) per stage: fixed lengths, and the caps of settling stages (a length in seconds
+    at the stage's own step, phase_timesteps)."""
+    return [(s.name, s.steps if s.steps is not None else max(1, round(s.length_s / dt_k)))
+            for s, dt_k in zip(scene.stages, phase_timesteps(scene, dt).stages)]
 
 
 def predicted_stage_steps(scene: Scene, dt: float, capped: bool = True) -> list[tuple[str, int]]:
@@ -268,7 +274,7 @@ def predicted_stage_steps(scene: Scene, dt: float, capped: bool = True) -> list[
     servo = scene.walls.servo
     mat = particle_material(scene)
     h = servo_gap_m(scene)
-    for st, (name, n) in zip(scene.stages, stage_steps(scene, dt)):
+    for st, (name, n), dt_k in zip(scene.stages, stage_steps(scene, dt), phase_timesteps(scene, dt).stages):
         target = st.target_stress_pa
         if not st.settles:
             out.append((name, n))
@@ -278,14 +284,14 @@ def predicted_stage_steps(scene: Scene, dt: float, capped: bool = True) -> list[
             inc = max(0.0, eps(target) - eps(prev)) if target > prev else 0.0
             v = servo.vel_max_m_s
             tau = h * eps(target) / (1.5 * v * max(servo.kp, 1e-3))
-            steps = (approach + (inc * h / v + tau * math.log(1.0 / st.settle_tolerance)) / dt
-                     + settle_window_steps(scene, st, dt) + plateau_steps(scene, st, dt))
+            steps = (approach + (inc * h / v + tau * math.log(1.0 / st.settle_tolerance)) / dt_k
+                     + settle_window_steps(scene, st, dt_k) + plateau_steps(scene, st, dt_k))
             out.append((name, min(n, math.ceil(steps)) if capped else math.ceil(steps)))
             approach = 0
         if target is not None:
             prev = target
     if scene.breakage.enabled:   # the crush rounds come on top of each stage (a cap does not bound them)
-        out = [(name, n + crush_steps(scene, st, dt)) for st, (name, n) in zip(scene.stages, out)]
+        out = [(name, n + crush_steps(scene, st, dt)) for st, (name, n) in zip(scene.stages, out)]   # one dt
     return out
 
 
@@ -321,7 +327,7 @@ def approach_steps(scene: Scene, dt: float) -> int:
     """Steps the servo platen takes to compact the inserted grains until the pack jams and the load
     builds: it closes the gap at its top speed until the packing fraction between the walls reaches
     :data:`JAMMING_FRACTION`, less what it travels while the grains grow under it
-    (walls.servo.grow_hold_fraction). 0 without a servo platen."""
+    (walls.servo.grow_hold_fraction), at the loose phases' step (phase_timesteps). 0 without a servo platen."""
     servo = scene.walls.servo
     if servo is None:
         return 0
@@ -330,9 +336,10 @@ def approach_steps(scene: Scene, dt: float) -> int:
     gap = hi[axis] - lo[axis]
     solid = particle_count(scene) * mean_particle_volume(scene) / math.prod(h - l for l, h in zip(lo, hi))
     travel = gap * max(0.0, 1.0 - solid / JAMMING_FRACTION)
+    loose = phase_timesteps(scene, dt).loose
     if servo.grow_hold_fraction is not None:   # the scene model allows it with insertion.method "grow" only
-        travel = max(0.0, travel - start_steps(scene, dt) * servo.vel_max_m_s * dt)   # travelled while growing
-    return math.ceil(travel / (approach_speed(servo) * dt))
+        travel = max(0.0, travel - start_steps(scene, dt) * servo.vel_max_m_s * loose)   # travelled while growing
+    return math.ceil(travel / (approach_speed(servo) * loose))
 
 
 def grow_hold_force(scene: Scene, area_m2: float) -> float | None:
@@ -435,12 +442,15 @@ def loaded_step_limit(scene: Scene) -> dict | None:
     (sigma / E)^(1/6) and does not depend on the grain size: coarse and fine grains get the same fraction
     of T_R; softer grains and higher stress a smaller one."""
     stresses = [s.target_stress_pa for s in scene.stages if s.target_stress_pa is not None]
-    if not stresses:
-        return None
+    return stable_step_at(scene, max(stresses)) if stresses else None
+
+
+def stable_step_at(scene: Scene, stress_pa: float) -> dict:
+    """The loaded pack's stable step at `stress_pa` (loaded_step_limit's closed form at that stress)."""
     mat, wall = particle_material(scene), wall_material(scene)
     d = smallest_diameter(scene)
     m = sphere_mass(d, mat.density_kg_m3)
-    force = mean_contact_force(max(stresses), d)
+    force = mean_contact_force(stress_pa, d)
     e, nu = mat.youngs_modulus_pa, mat.poissons_ratio
     pair = hertz_loaded_contact(force, d / 4, m / 2, effective_modulus(e, nu, e, nu))
     platen = hertz_loaded_contact(force, d / 2, m, effective_modulus(e, nu, wall.youngs_modulus_pa,
@@ -448,8 +458,71 @@ def loaded_step_limit(scene: Scene) -> dict | None:
     omega = max(pair["omega_rad_s"], platen["omega_rad_s"])
     zeta = damping_ratio(mat.restitution)
     dt = verlet_damped_limit(PACK_FREQUENCY_FACTOR * omega, PACK_DAMPING_FACTOR * zeta)
-    return {"stress_pa": max(stresses), "pair": pair, "platen": platen, "omega_rad_s": omega, "zeta": zeta,
+    return {"stress_pa": stress_pa, "pair": pair, "platen": platen, "omega_rad_s": omega, "zeta": zeta,
             "dt_s": dt}
+
+
+# ---------------------------------------------------------------- a time step per phase
+#: a phase's step keeps the servo's fastest platen (walls.servo vel_max_m_s, approach_vel_max_m_s) at most at
+#: this fraction of its limit skin / (2 dt) (physics.servo_speed_limit): demdeck's choice of margin
+PHASE_SERVO_MARGIN = 0.9
+
+
+@dataclass(frozen=True)
+class PhaseTimesteps:
+    """The time steps of a deck (timestep.per_phase; all the scene's one step without it). `loose`: the
+    growth and relaxation, the stages before the first closure stress and the first loading stage's
+    approach, until the force on the platen first reaches `seat_fraction` of that stage's target (None: no
+    switch within the stage); `stages`: each stage's step after that (a stage without a closure stress
+    after a loading one keeps the step of the last one before it)."""
+
+    loose: float
+    stages: tuple[float, ...]
+    seat_fraction: float | None
+
+    @property
+    def varies(self) -> bool:
+        return len({self.loose, *self.stages}) > 1
+
+    def by_phase(self, names: list[str]) -> dict[str, float]:
+        """{"loose": dt, stage name: dt, ...} where the steps vary (the manifest's phase_dt_s), else {}."""
+        return {"loose": self.loose, **dict(zip(names, self.stages))} if self.varies else {}
+
+
+def phase_timesteps(scene: Scene, dt: float) -> PhaseTimesteps:
+    """The deck's time steps for the scene's step `dt` (that of its top closure stress).
+
+    With timestep.per_phase, each phase runs at the same fraction of its own stable step as `dt` is of the
+    top stage's: dt x stable_step_at(sigma) / stable_step_at(sigma_top), sigma a loading stage's closure
+    stress, or the seating stress (response.seating_stress_pa, at most the first target) for the loose phases,
+    whose pack carries at most that (the servo holds the growing grains below it, the approach ends there).
+    The step grows about as sigma^(-1/6) (loaded_step_limit). Each is capped by the rules the scene's own
+    step is checked against (stability_problems): DENSE_PACK_MAX_FRACTION of the Rayleigh time,
+    MIN_STEPS_PER_CONTACT steps per Hertz contact, and PHASE_SERVO_MARGIN of the servo's speed limit; never
+    below `dt`. Measured before it was built: bench/phase_timestep.py, BENCHMARKS "a time step per phase"."""
+    n = len(scene.stages)
+    stresses = [s.target_stress_pa for s in scene.stages]
+    loaded = [p for p in stresses if p is not None]
+    servo = scene.walls.servo
+    if not scene.timestep.per_phase or not loaded or servo is None:
+        return PhaseTimesteps(dt, (dt,) * n, None)
+    tr = timestep(scene)[1]
+    th = hertz_time(scene)[0]
+    fastest = max(v for v in (servo.vel_max_m_s, servo.approach_vel_max_m_s) if v is not None)
+    cap = max(dt, min(DENSE_PACK_MAX_FRACTION * tr, th / MIN_STEPS_PER_CONTACT,
+                      PHASE_SERVO_MARGIN * neighbor_skin(scene) / (2.0 * fastest)))
+    top = stable_step_at(scene, max(loaded))["dt_s"]
+
+    def at(stress_pa: float) -> float:
+        return min(cap, max(dt, dt * stable_step_at(scene, stress_pa)["dt_s"] / top))
+
+    seat = min(scene.response.seating_stress_pa, loaded[0])
+    loose, out, current = at(seat), [], None
+    for p in stresses:
+        if p is not None:
+            current = at(p)
+        out.append(loose if current is None else current)
+    return PhaseTimesteps(loose, tuple(out), seat / loaded[0] if seat < loaded[0] else None)
 
 
 def stability_problems(scene: Scene) -> list[str]:

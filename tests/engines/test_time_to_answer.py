@@ -277,3 +277,91 @@ def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):
     resumed.update(600)
     resumed.update(800)
     assert resumed.line(resumed.t0 + 10.0).startswith("step  800/1000 ( 80.0 %) 10 s, 10 s left")
+
+
+# ---------------------------------------------------------------- a time step per phase (issue 25 item 3)
+PER_PHASE = "timestep.per_phase=true"
+
+
+def test_a_time_step_per_phase_keeps_each_phase_as_far_below_its_own_stable_step():
+    """Each phase at the top stage's margin below its own stress's stable step: the loose phases at the
+    seating stress, each loading stage at its closure stress, the top stage at the scene's dt; without
+    per_phase, one step for all."""
+    shipped = load_scene(STUDIES / "proppant_compression.toml").scene
+    scene = load_scene(STUDIES / "proppant_compression.toml", overrides=[PER_PHASE]).scene
+    dt, tr = runplan.timestep(scene)
+    one = runplan.phase_timesteps(shipped, dt)
+    assert not one.varies and one.loose == dt and set(one.stages) == {dt} and one.by_phase(["x"]) == {}
+    ph = runplan.phase_timesteps(scene, dt)
+    top = runplan.loaded_step_limit(scene)["dt_s"]
+    margin = dt / top
+    seat = scene.response.seating_stress_pa
+    assert ph.loose == pytest.approx(margin * runplan.stable_step_at(scene, seat)["dt_s"])
+    stages = {s.name: (s.target_stress_pa, d) for s, d in zip(scene.stages, ph.stages)}
+    for name, (stress, d) in stages.items():
+        if stress is not None:
+            assert d == pytest.approx(margin * runplan.stable_step_at(scene, stress)["dt_s"])
+    assert stages["fill"][1] == ph.loose                              # before the first closure stress
+    assert stages["load_6000psi"][1] == dt                            # the top stage: the scene's step
+    # about sigma^(-1/6): 1.76x at the 200 psi seat of a 6000 psi top, 1.20x at 2000 psi
+    assert ph.loose / dt == pytest.approx((6000 / 200) ** (1 / 6), rel=0.02)
+    assert stages["load_2000psi"][1] / dt == pytest.approx(3 ** (1 / 6), rel=0.02)
+    assert ph.seat_fraction == pytest.approx(200 / 2000)
+    # the same simulated growth in fewer steps; fewer steps predicted to the answer
+    assert runplan.start_steps(scene, dt) < runplan.start_steps(shipped, dt) / 1.6
+    assert sum(n for _, n in runplan.predicted_stage_steps(scene, dt)) < \
+        sum(n for _, n in runplan.predicted_stage_steps(shipped, dt))
+    assert runplan.stability_problems(scene) == []
+
+
+def test_a_phase_step_never_passes_the_rules_the_scenes_own_step_is_held_to():
+    """A long scene step scaled up for the loose phases stops at the dense-pack bound (half the Rayleigh
+    time), not above it."""
+    scene = load_scene(STUDIES / "proppant_compression.toml",
+                       overrides=[PER_PHASE, "timestep.rayleigh_fraction=0.4"]).scene
+    dt, tr = runplan.timestep(scene)
+    ph = runplan.phase_timesteps(scene, dt)
+    assert ph.loose == pytest.approx(physics.DENSE_PACK_MAX_FRACTION * tr)
+    assert all(dt <= d <= physics.DENSE_PACK_MAX_FRACTION * tr for d in ph.stages)
+
+
+def test_a_time_step_per_phase_is_refused_with_crushing_naming_the_field():
+    proc = run_cli("estimate", SMOKE, "--set", "breakage.enabled=true", "--set", "breakage.fines_below_m=0.0002",
+                   "--set", PER_PHASE, check=False)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "timestep.per_phase cannot be used with breakage.enabled" in proc.stderr
+
+
+@pytest.mark.parametrize("engine", [pytest.param("liggghts", marks=requires_liggghts),
+                                    pytest.param("lammps", marks=requires_lammps)])
+def test_a_time_step_per_phase_runs_fewer_steps_to_the_same_pack_and_times_them_right(tmp_path, engine):
+    """The grown smoke scene with and without timestep.per_phase: the deck says each change of step where
+    it makes it (growth and approach on the loose step, the stage's own after the approach), the tables'
+    time_s follows those changes, and the pack ends where the one-step run's does in fewer steps."""
+    runs = {}
+    for per_phase in (False, True):
+        out = tmp_path / f"{engine}_{per_phase}"
+        sets = GROW + ([PER_PHASE] if per_phase else [])
+        _run(out, *[a for o in sets for a in ("--set", o)], engine=engine)
+        res = _result(out)
+        assert res["status"] == "completed" and res["answer"] == "settled"
+        runs[per_phase] = out, res, pd.read_csv(out / "response.csv").iloc[0]
+    (one, r_one, a_one), (out, res, a) = runs[False], runs[True]
+    manifest = json.loads((out / "outputs.json").read_text())
+    phases = manifest["phase_dt_s"]
+    assert json.loads((one / "outputs.json").read_text())["phase_dt_s"] == {}
+    assert phases["load"] == manifest["dt_s"] < phases["fill"] == phases["loose"]
+    marks = stage_ends(out)
+    approach = next(int(ln.rsplit(" ", 1)[1]) for ln in (out / f"log.{engine}").read_text().splitlines()
+                    if ln.startswith("demdeck stage load approach ends at step"))
+    assert marks.timesteps == ((0, pytest.approx(phases["loose"], rel=1e-9)),
+                               (approach, pytest.approx(phases["load"], rel=1e-9)))
+    assert marks.growth_end < approach < marks.ends["load"]
+    # simulated time: the loose step up to the switch, the stage's after it
+    table = stress_table(out)
+    last = table[table["step"] == marks.ends["load"]]["time_s"].iloc[0]
+    assert last == pytest.approx(approach * phases["loose"] + (marks.ends["load"] - approach) * phases["load"],
+                                 rel=1e-9)
+    assert res["steps_completed"] < 0.95 * r_one["steps_completed"]
+    assert abs(a["porosity"] - a_one["porosity"]) < 0.01
+    assert abs(a["held_stress_pa"] / a_one["held_stress_pa"] - 1) < 0.01

@@ -203,24 +203,68 @@ def settle_context(w: dict, column: int, target_force: float) -> dict | None:
                 column=column, force=-target_force)
 
 
-def approach_context(scene: Scene, windows: list[dict], target_forces: list[float | None], reading: str,
-                     fast: str, slow: str) -> dict | None:
-    """The fast approach of the first loading stage (walls.servo.approach_vel_max_m_s) for settle.j2:
-    that stage's window name, the servo law at the approach speed (`fast`) and at vel_max (`slow`), the
-    engine's reading of the force on the platen along its axis and the force that ends the approach
-    (runplan.APPROACH_CONTACT_FRACTION of the target). None without one."""
+def approach_context(env, scene: Scene, windows: list[dict], target_forces: list[float | None], reading: str,
+                     fast: str, slow: str, dt: float) -> dict | None:
+    """The approach of the first loading stage for settle.j2, where it has one: a fast approach
+    (walls.servo.approach_vel_max_m_s, until the force on the platen first reaches
+    runplan.APPROACH_CONTACT_FRACTION of the target), or the loose phases' time step (timestep.per_phase, until
+    it reaches the seating stress: runplan.phase_timesteps `seat_fraction`), or both (until the first of the
+    two). It holds that stage's window name, the servo law at the approach speed (`fast`) and after it
+    (`slow`), the engine's reading of the force on the platen along its axis, the force that ends the
+    approach, and `switch`, the deck's change to the stage's own step (None without a time step per phase;
+    `dt` is the scene's). None without an approach."""
     from demdeck import runplan
     from demdeck.rundir.deck import Section
 
     servo = scene.walls.servo
-    if servo is None or servo.approach_vel_max_m_s is None:
-        return None
     k = next((i for i, f in enumerate(target_forces) if f is not None), None)
-    if k is None or windows[k].get("settle") is None:
+    if servo is None or k is None or windows[k].get("settle") is None:
         return None
-    return dict(stage=windows[k]["name"], speed=servo.approach_vel_max_m_s, reading=reading,
-                force=runplan.APPROACH_CONTACT_FRACTION * abs(target_forces[k]), every=APPROACH_CHECK_STEPS,
-                fast=Section(fast), slow=Section(slow))
+    phases = runplan.phase_timesteps(scene, dt)
+    loose = phases.varies and phases.seat_fraction is not None
+    fractions = ([runplan.APPROACH_CONTACT_FRACTION] if servo.approach_vel_max_m_s is not None else []) + (
+        [phases.seat_fraction] if loose else [])
+    if not fractions:
+        return None
+    return dict(stage=windows[k]["name"], speed=runplan.approach_speed(servo), reading=reading,
+                force=min(fractions) * abs(target_forces[k]), every=APPROACH_CHECK_STEPS, loose=loose,
+                fast=Section(fast), slow=Section(slow),
+                switch=timestep_switch(env, phases.stages[k]) if loose else None)
+
+
+def stage_timestep_switches(env, scene: Scene, windows: list[dict], dt: float) -> list:
+    """Per stage window, the deck's change of time step at its start (timestep.per_phase), None where the
+    step stays: the step before the stage's, the loose phases' before the first (the first loading stage
+    with an approach changes it at the approach's end instead: approach_context)."""
+    from demdeck import runplan
+
+    phases = runplan.phase_timesteps(scene, dt)
+    if not phases.varies:
+        return [None] * len(windows)
+    first = next((k for k, w in enumerate(windows) if w["target_stress_pa"] is not None), None)
+    seated = (first if phases.seat_fraction is not None and first is not None
+              and windows[first].get("settle") is not None else None)
+    out, current = [], phases.loose
+    for k, step in enumerate(phases.stages):
+        out.append(None if step == current or k == seated else timestep_switch(env, step))
+        current = step
+    return out
+
+
+def resume_timestep(env, scene: Scene, window: dict, dt: float):
+    """The resume deck's time step for a stage window it goes on with (its own: a resumed first loading stage
+    goes on after its approach), None without a time step per phase."""
+    from demdeck import runplan
+
+    return timestep_switch(env, window["dt_s"]) if runplan.phase_timesteps(scene, dt).varies else None
+
+
+def timestep_switch(env, dt: float):
+    """The deck's change of time step to `dt`, with the marker the tables read it by (rundir/markers.py): a
+    rendered Section."""
+    from demdeck.rundir.deck import Section, render
+
+    return Section(render(env, "timestep_switch.j2", dt=dt))
 
 
 #: steps between the approach's force checks (the platen moves 2.5 um in them at 1 m/s on the proppant
@@ -251,10 +295,14 @@ def stage_manifest(windows: list[dict], settles: dict[str, dict]) -> list[dict]:
 
 def frame_sections(env, scene: Scene, dt: float, rayleigh: float) -> list[str]:
     """The sections every deck has after its contact law, in each engine's syntax: the timestep (with its
-    Rayleigh fraction) and, when the scene has any, gravity."""
+    Rayleigh fraction; the loose phases' with timestep.per_phase) and, when the scene has any, gravity."""
     from demdeck.rundir.deck import render
 
-    out = [render(env, "timestep.j2", dt=dt, rayleigh=rayleigh, fraction=dt / rayleigh)]
+    from demdeck import runplan
+
+    phases = runplan.phase_timesteps(scene, dt)
+    out = [render(env, "timestep.j2", dt=phases.loose, top=dt, phases=phases.varies, rayleigh=rayleigh,
+                  fraction=dt / rayleigh)]
     g = math.sqrt(sum(a * a for a in scene.gravity_m_s2))
     if g > 0:
         out.append(render(env, "gravity.j2", magnitude=g, direction=[a / g for a in scene.gravity_m_s2]))
@@ -281,10 +329,13 @@ def deck_manifest(engine: str, scene: Scene, dt: float, total_steps: int, walls:
                   **extra) -> dict:
     """What both backends' manifests hold (outputs.json; `extra`: the engine's own entries): the averages
     file and its columns (none without walls), the stages, the stage dumps, the trajectory."""
+    from demdeck import runplan
     from demdeck.rundir.manifest import VERSION
 
     out = scene.outputs
-    manifest = dict(version=VERSION, engine=engine, dt_s=dt, output_every=out.every_steps, total_steps=total_steps,
+    phases = runplan.phase_timesteps(scene, dt).by_phase([s.name for s in scene.stages])
+    manifest = dict(version=VERSION, engine=engine, dt_s=dt, phase_dt_s=phases, output_every=out.every_steps,
+                    total_steps=total_steps,
                     walls=walls, averages=dict(file="post/wall_forces.txt", columns=columns) if columns else None,
                     stages=stages, stage_dumps=stage_dumps, periodic=list(scene.domain.periodic),
                     growth_end_step=growth_end, **extra)

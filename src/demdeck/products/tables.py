@@ -33,7 +33,8 @@ __all__ = ["SCHEMA", "PLATEAU_SCHEMA", "PARTICLE_SCHEMA", "COLUMNS", "stress_tab
 SCHEMA: dict[str, str] = {
     "step": "Engine timestep number (integer). Source: the step in the dump file names and the rows of "
             "the averages file.",
-    "time_s": "Simulated time at `step`, s: step x dt, with dt from outputs.json `dt_s`, else from the "
+    "time_s": "Simulated time at `step`, s: step x dt, with dt from outputs.json `dt_s` (piecewise by the "
+              "deck's `demdeck timestep DT from step N` markers with timestep.per_phase), else from the "
               "log's `timestep` commands (piecewise if the log changes it), else the `dt_s` argument "
               "(`--dt`); an explicit `dt_s` argument overrides both.",
     "stage": "Name of the stage whose interval (first_step, last_step] holds `step` (the first stage also "
@@ -205,6 +206,9 @@ def _table_from_manifest(rd: RunDir, mpath: Path, dt_arg: float | None) -> pd.Da
         raise ParseError(mpath, "manifest has no dt_s; pass --dt")
     marks = rd.marks
     stages = real_stages([s.model_dump() for s in m.stages], marks)
+    # a time step per phase: the deck's own markers of each change (before the first, the loose phases')
+    schedule = ([(0, float(dt))] if dt_arg is not None or not m.phase_dt_s
+                else [(0, m.phase_dt_s["loose"]), *marks.timesteps])
 
     avg = None
     if m.averages is not None:
@@ -245,7 +249,7 @@ def _table_from_manifest(rd: RunDir, mpath: Path, dt_arg: float | None) -> pd.Da
         df = _position_columns(df, "_pos_avg", "_pos_stl")
         steps = df["step"].to_numpy(dtype=np.int64)
         df["wall"] = name
-        df["time_s"] = steps * float(dt)
+        df["time_s"] = _times(steps, schedule)
         df["stage"] = _stage_names(steps, stages)
         df["area_m2"] = float(w.area_m2)
         if "mean_force_n" in df.columns:
@@ -502,7 +506,8 @@ def no_wall_outputs_message(folder: Path) -> str:
 
 PARTICLE_SCHEMA: dict[str, str] = {
     "step": "Step of the particle dump (from its file name).",
-    "time_s": "step x dt (dt from the log, or --dt); NaN when unknown.",
+    "time_s": "step x dt (dt from the log's `timestep` commands, piecewise if it changes them, or --dt); NaN "
+              "when unknown.",
     "particles": "Number of particles in the dump.",
     "kinetic_energy_j": "Translational kinetic energy sum_i m_i |v_i|^2 / 2, J: from the dump's `mass` (or "
                         "`density` and `radius`) and velocities where it has them, else the log's thermo "
@@ -549,8 +554,8 @@ def particle_table(folder: str | os.PathLike, *, dt_s: float | None = None,
             log = read_log(lpath, allow_truncated=True)
         except ParseError:
             log = None
-    dt = dt_s if dt_s is not None else (log.timesteps[-1].dt_s if log is not None and log.timesteps
-                                        and len({t.dt_s for t in log.timesteps}) == 1 else None)
+    schedule = ([(0, float(dt_s))] if dt_s is not None else
+                [(t.step, t.dt_s) for t in log.timesteps] if log is not None and log.timesteps else None)
     ke_log = {}
     if log is not None and "ke" in log.thermo.columns:
         ke_log = dict(zip(log.thermo["step"].astype(int), log.thermo["ke"].astype(float)))
@@ -572,7 +577,8 @@ def particle_table(folder: str | os.PathLike, *, dt_s: float | None = None,
             solid = float((4 / 3 * np.pi * r ** 3).sum())
             bbox = float(np.prod((xyz + r[:, None]).max(axis=0) - (xyz - r[:, None]).min(axis=0)))
             coord = _coordination(xyz, r)
-        rows.append(dict(step=step, time_s=step * dt if dt else float("nan"), particles=len(d),
+        rows.append(dict(step=step, time_s=float(_times(np.array([step]), schedule)[0]) if schedule else float("nan"),
+                         particles=len(d),
                          kinetic_energy_j=ke, kinetic_energy_source=src, solid_volume_m3=solid,
                          bbox_volume_m3=bbox,
                          packing_fraction_bbox=solid / bbox if bbox and bbox > 0 else float("nan"),

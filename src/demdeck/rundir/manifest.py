@@ -171,6 +171,9 @@ class Manifest(BaseModel):
     version: int = VERSION
     engine: EngineName        # a name of the registry (demdeck.engines.ENGINES): its backend writes it
     dt_s: Positive | None = None
+    #: timestep.per_phase: {"loose": dt, stage: dt} (dt_s is the top stage's); the deck prints each change
+    #: (`demdeck timestep DT from step N`, rundir/markers.py), which the tables' time_s follows. Empty: one dt_s.
+    phase_dt_s: dict[str, Positive] = {}
     output_every: int = 0
     total_steps: int = 0
     walls: list[WallOutput]

@@ -1,6 +1,7 @@
 """What a run's own markers say: the lines a deck prints when a stage ends, hits its cap or settles
-(`demdeck stage NAME ends at step N`), read from its log and screen and from a resumed run's earlier
-parts (resume.json); the stage windows as the run really ran them."""
+(`demdeck stage NAME ends at step N`) and when it changes its time step (`demdeck timestep DT from step N`),
+read from its log and screen and from a resumed run's earlier parts (resume.json); the stage windows as the
+run really ran them."""
 
 from __future__ import annotations
 
@@ -28,21 +29,23 @@ def find_log(folder: Path, engines: Iterable[str] | None = None) -> Path | None:
     return None
 
 
-_MARK = re.compile(r"^demdeck (?:stage (\w+) (ends at|hit its cap at|plateau from)|(growth) ends at) step (\d+)\s*$",
-                   re.M)
+_MARK = re.compile(r"^demdeck (?:stage (\w+) (ends at|hit its cap at|plateau from)|(growth) ends at"
+                   r"|timestep (\S+) from) step (\d+)\s*$", re.M)
 
 
 @dataclass(frozen=True)
 class StageMarks:
     """What the deck's own markers say about how its stages really ran: the step each stage ended at
     (`ends`), where a settling stage's plateau began (`plateau_from`), the stages that hit their cap
-    unsettled (`capped`), each {stage: step}, and the step the growth of the grains ended (None: no
-    growth, or not there yet)."""
+    unsettled (`capped`), each {stage: step}, the step the growth of the grains ended (None: no
+    growth, or not there yet), and the deck's changes of time step in the order it made them, each
+    (step, dt) from which it holds (timestep.per_phase; empty for a deck of one step)."""
 
     ends: dict[str, int] = field(default_factory=dict)
     plateau_from: dict[str, int] = field(default_factory=dict)
     capped: dict[str, int] = field(default_factory=dict)
     growth_end: int | None = None
+    timesteps: tuple[tuple[int, float], ...] = ()
 
     @property
     def settled_plateaus(self) -> dict[str, int]:
@@ -53,7 +56,8 @@ class StageMarks:
         """The marks printed up to `step` (what a run stopped there had said)."""
         def upto(d: dict[str, int]) -> dict[str, int]:
             return {n: s for n, s in d.items() if s <= step}
-        return StageMarks(upto(self.ends), upto(self.plateau_from), upto(self.capped), self.growth_end)
+        return StageMarks(upto(self.ends), upto(self.plateau_from), upto(self.capped), self.growth_end,
+                          tuple(t for t in self.timesteps if t[0] <= step))
 
 
 def stage_ends(run_dir: str | os.PathLike) -> StageMarks:
@@ -69,17 +73,19 @@ def stage_ends(run_dir: str | os.PathLike) -> StageMarks:
 def marks_in_texts(run_dir: Path, texts: list[str], parts: list[dict]) -> StageMarks:
     """The markers in the texts of the current log and screen, after those of a resumed run's earlier
     `parts` (resume.json, read from `run_dir`), each part's up to the checkpoint the next one started from."""
-    ends, capped, plateau_from, growth_end = {}, {}, {}, None
+    ends, capped, plateau_from, growth_end, timesteps = {}, {}, {}, None, {}
     found = [(m, None) for text in texts for m in _MARK.finditer(text)]
     for m, until in _part_marks(run_dir, parts) + found:
-        name, what, growth, step = m.group(1), m.group(2), m.group(3), int(m.group(4))
+        name, what, growth, dt, step = m.group(1), m.group(2), m.group(3), m.group(4), int(m.group(5))
         if until is not None and step > until:
             continue
         if growth:
             growth_end = step
+        elif dt is not None:
+            timesteps[step] = float(dt)   # the log and the screen print each change: once per step
         else:
             {"ends at": ends, "hit its cap at": capped, "plateau from": plateau_from}[what][name] = step
-    return StageMarks(ends, plateau_from, capped, growth_end)
+    return StageMarks(ends, plateau_from, capped, growth_end, tuple(sorted(timesteps.items())))
 
 
 #: a resumed run's parts (run/resume.py): {"parts": [{"part": n, "until_step": Z, "log", "screen",

@@ -251,6 +251,11 @@ class TimestepSpec(Model):
     #: 0.1-0.2 for dense packs; errors measured in docs/engines.md). At most 1: beyond it no run is stable.
     rayleigh_fraction: Annotated[float, _bounded(0.0, 1.0, "", lo_open=True)] | None = None
     dt_s: Annotated[float, _bounded(0.0, 1.0, "s", lo_open=True)] | None = None
+    #: a time step per phase (runplan.phase_timesteps): the loose phases (growth, relaxation, the stages
+    #: before the first closure stress and the first loading stage's approach to the seating stress) and
+    #: each loading stage run at the same margin below their own stress's stable step as the top stage
+    #: has below its own; dt above is the top stage's. False: the whole deck at dt.
+    per_phase: Annotated[StrictBool, Field(exclude_if=lambda v: v is False)] = False
 
     @model_validator(mode="after")
     def _one(self):
@@ -682,6 +687,9 @@ class Scene(Model):
                 raise ValueError("breakage fields are set but breakage.enabled is false; set enabled = true "
                                  "or drop the [breakage] section")
             return
+        if self.timestep.per_phase:
+            raise ValueError("timestep.per_phase cannot be used with breakage.enabled: the crush rounds grow "
+                             "their fragments on the scene's one time step (set per_phase = false)")
         if self.contact.model != "hertz" or self.contact.cohesion_energy_density_j_m3 is not None:
             raise ValueError("breakage.enabled needs contact.model = \"hertz\" without cohesion (a grain's "
                              "wall contact force is its Hertz overlap force)")

@@ -30,8 +30,9 @@ import trimesh
 from demdeck import __version__, physics, runplan
 from demdeck.engines.lammps import ENGINE as _ENGINE
 from demdeck.engines.base import (CHECKPOINT_FILES, STATE_FILE, approach_context, breakage_files,
-                                  chain_resume_stages, deck_manifest, frame_sections, scene_capabilities,
-                                  settle_context, stage_dumps, stage_manifest, wall_entry)
+                                  chain_resume_stages, deck_manifest, frame_sections, resume_timestep,
+                                  scene_capabilities, settle_context, stage_dumps, stage_manifest,
+                                  stage_timestep_switches, wall_entry)
 from demdeck.rundir.deck import Deck, Section, Word, Words, environment, num, render
 from demdeck.rundir.manifest import Manifest
 from demdeck.errors import UnsupportedFeature
@@ -300,7 +301,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     servo_ctx, state = None, []
     if servo_mesh is not None:
         servo_ctx = dict(forces=Word(f"force_{servo_mesh.name}"), component=1 + servo_mesh.axis,
-                         vel_max=servo.vel_max_m_s, kp=servo.kp, ki=servo.ki, kd=servo.kd, dt=dt)
+                         vel_max=servo.vel_max_m_s, kp=servo.kp, ki=servo.ki, kd=servo.kd,
+                         dt=runplan.phase_timesteps(scene, dt).loose)   # each stage's law: at its own step
         for to, resumed in ((sections, False), (resume_sections, True)):
             to.append(render(env, "servo.j2", name=Word(servo_mesh.name),
                              displacement=Word(f"servo_{servo_mesh.name}_disp"), resumed=resumed,
@@ -334,23 +336,30 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     targets = [runplan.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh is not None
                else None for w in windows]
     approach = None
-    if servo_ctx is not None and servo.approach_vel_max_m_s is not None:
-        first = next((t for t in targets if t is not None), None)
-        fast = _servo_stage(env, dict(servo_ctx, vel_max=servo.approach_vel_max_m_s), first)
-        reading = Word(f"c_{servo_ctx['forces']}[{servo_ctx['component']}]")
-        approach = approach_context(scene, windows, targets, reading, fast, _servo_stage(env, servo_ctx, first))
-    for w, target in zip(windows, targets):
-        law = None if servo_ctx is None else Section(_servo_stage(env, servo_ctx, target))
+    switches = stage_timestep_switches(env, scene, windows, dt)
+    if servo_ctx is not None:
+        k = next((i for i, t in enumerate(targets) if t is not None), None)
+        if k is not None:
+            fast = _servo_stage(env, dict(servo_ctx, vel_max=runplan.approach_speed(servo)), targets[k])
+            reading = Word(f"c_{servo_ctx['forces']}[{servo_ctx['component']}]")
+            slow = _servo_stage(env, dict(servo_ctx, dt=windows[k]["dt_s"]), targets[k])
+            approach = approach_context(env, scene, windows, targets, reading, fast, slow, dt)
+    for w, target, switch in zip(windows, targets, switches):
+        # the law at the stage's step, but a first loading stage with an approach starts on the loose step
+        starts = servo_ctx if approach and approach["stage"] == w["name"] else dict(servo_ctx or {}, dt=w["dt_s"])
+        law = None if servo_ctx is None else Section(_servo_stage(env, starts, target))
         settle = settle_context(w, force_column, target) if target is not None else None
         if settle is not None:
             settles[w["name"]] = settle
         sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target, servo=law,
                                dump=stage_ctx.get(w["name"]), settle=settle, crush=crush,
+                               timestep=switch,
                                approach=approach if approach and approach["stage"] == w["name"] else None))
         resume_stages.append(dict(name=Word(w["name"]), fixed=settle is None, dump=stage_ctx.get(w["name"]),
                                   chunks=settle["chunks"] if settle is not None else 0,
+                                  timestep=resume_timestep(env, scene, w, dt),
                                   law=None if servo_ctx is None else
-                                  Section(_servo_stage(env, servo_ctx, target, resumed=True)),
+                                  Section(_servo_stage(env, dict(servo_ctx, dt=w["dt_s"]), target, resumed=True)),
                                   full=Section(sections[-1])))
     stages_out = stage_manifest(windows, settles)
     step = windows[-1]["last_step"]

@@ -12,8 +12,8 @@ import math
 from demdeck import __version__, runplan
 from demdeck.engines.liggghts import ENGINE as _ENGINE
 from demdeck.engines.base import (CHECKPOINT_FILES, approach_context, breakage_files, chain_resume_stages,
-                                  deck_manifest, frame_sections, scene_capabilities, settle_context, stage_dumps,
-                                  stage_manifest, wall_entry)
+                                  deck_manifest, frame_sections, resume_timestep, scene_capabilities,
+                                  settle_context, stage_dumps, stage_manifest, stage_timestep_switches, wall_entry)
 from demdeck.rundir.deck import Deck, Section, Word, Words, environment, render
 from demdeck.rundir.manifest import Manifest
 from demdeck.errors import UnsupportedFeature
@@ -179,18 +179,22 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     resume_stages, settles = [], {}
     targets = [runplan.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
                for w in windows]
+    switches = stage_timestep_switches(env, scene, windows, dt)
     approach = None if servo_mesh is None else approach_context(
-        scene, windows, targets, Word(f"f_{servo_id}[{1 + servo_mesh.axis}]"),
-        *(f"fix_modify {servo_id} servo/vel_max {v!r}" for v in (servo.approach_vel_max_m_s, servo.vel_max_m_s)))
-    for w, target in zip(windows, targets):
+        env, scene, windows, targets, Word(f"f_{servo_id}[{1 + servo_mesh.axis}]"),
+        *(f"fix_modify {servo_id} servo/vel_max {v!r}" for v in (runplan.approach_speed(servo), servo.vel_max_m_s)),
+        dt)
+    for w, target, switch in zip(windows, targets, switches):
         settle = settle_context(w, force_column, target) if target is not None else None
         if settle is not None:
             settles[w["name"]] = settle
         law = Section(render(env, "servo_law.j2", servo=servo_id, target=target)) if servo_id else None
         sections.append(render(env, "stage.j2", name=Word(w["name"]), steps=w["steps"], target=target,
                                servo=law, dump=stage_ctx.get(w["name"]), settle=settle, crush=crush,
+                               timestep=switch,
                                approach=approach if approach and approach["stage"] == w["name"] else None))
         resume_stages.append(dict(name=Word(w["name"]), fixed=settle is None, law=law,
+                                  timestep=resume_timestep(env, scene, w, dt),
                                   chunks=settle["chunks"] if settle is not None else 0,
                                   dump=stage_ctx.get(w["name"]), full=Section(sections[-1])))
     stages_out = stage_manifest(windows, settles)
