@@ -122,3 +122,27 @@ def test_lab_run_resumes_and_keeps_another_products_folder(lab_run):
     crushing = run_cli("lab", "run", "conductivity", "--product", CERAMIC, "--lateral-grains", "3", "--out", out,
                        "--crushing")
     assert crushing.returncode != 0 and "without crushing; choose a new folder" in crushing.stderr
+    # and with a setting changed (--set) another again
+    changed = run_cli("lab", "run", "conductivity", "--product", CERAMIC, "--lateral-grains", "3", "--out", out,
+                      "--set", "material.friction=0.4")
+    assert changed.returncode != 0 and "as the protocol has them; choose a new folder" in changed.stderr
+
+
+def test_lab_run_set_changes_every_case_and_is_recorded(tmp_path):
+    """`lab run --set`: a fit's candidate held against a validation product without a hand-made study. The
+    setting reaches every case's scene, lab.json keeps it, the comparison's note names it; a bad key or
+    value is one sentence before anything is written."""
+    out = tmp_path / "lab"
+    study = compare.write_lab_dir("crush", CERAMIC, out, replicates=1, lateral_grains=3, engine="liggghts",
+                                  crush_stresses_psi=[7500, 10000], overrides=["breakage.weibull_modulus=1.95"])
+    assert compare.read_meta(out)["overrides"] == ["breakage.weibull_modulus=1.95"]
+    cases = load_study(study, ["breakage.weibull_modulus=1.95"]).cases
+    assert len(cases) == 2 and {c.scene["breakage"]["weibull_modulus"] for c in cases} == {1.95}
+    comp = compare.Comparison(pd.DataFrame(), 1.0, 1.0, "crush", overrides=("breakage.weibull_modulus=1.95",))
+    assert comp.meaning.startswith(compare.MEANING["crush"]) and "breakage.weibull_modulus=1.95" in comp.meaning
+    for bad, said in (("breakage.weibul_modulus=2", "weibul_modulus"), ("breakage.weibull_modulus=99", "50")):
+        proc = run_cli("lab", "run", "crush", "--product", CERAMIC, "--lateral-grains", "3",
+                       "--stresses", "7500", "--out", tmp_path / "bad", "--set", bad)
+        assert proc.returncode != 0 and said in proc.stderr and "Traceback" not in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "bad").exists()

@@ -45,11 +45,12 @@ def cmd_run(args) -> int:
     study_file = compare.write_lab_dir(args.test, args.product, args.out, replicates=args.replicates,
                                        lateral_grains=args.lateral_grains, engine=args.engine,
                                        crush_stresses_psi=args.stresses, crushing=args.crushing,
-                                       calibration=args.calibration)
+                                       calibration=args.calibration, overrides=args.overrides)
     if args.precision is not None:
-        study_to_precision(args, study_file, args.out / compare.STUDY_DIR, engine=args.engine, grouped=False)
+        study_to_precision(args, study_file, args.out / compare.STUDY_DIR, args.overrides, engine=args.engine,
+                           grouped=False)
     else:
-        run_study(args, load_study(study_file, engine=args.engine), args.out / compare.STUDY_DIR)
+        run_study(args, load_study(study_file, args.overrides, engine=args.engine), args.out / compare.STUDY_DIR)
     return _print_comparison(args.out)
 
 
@@ -84,6 +85,10 @@ def _add_run(lab_sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="lab directory (created; reused to resume)")
     p.add_argument("--replicates", type=int, default=1, help="insertion seeds per case (default 1)")
     p.add_argument("--engine", default=engines.DEFAULT)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="change the protocol's scene in every case, as `demdeck sweep --set` (repeatable; e.g. "
+                        "a fit's candidate on a validation product: --set breakage.weibull_modulus=1.95); "
+                        "lab.json and the comparison say so")
     add_executor_args(p)
     add_precision_args(p)
     p.set_defaults(func=cmd_run)

@@ -73,11 +73,15 @@ class Comparison:
     target_kg_m2: float                 # the test's (2 lb/ft2 conductivity, 4 lb/ft2 crush)
     test: str                           # "conductivity" or "crush" (lab.json)
     left_out: tuple[str, ...] = ()      # one sentence per case whose stages are no answer (stage_answers)
+    overrides: tuple[str, ...] = ()     # `lab run --set`: the protocol's scene changed (lab.json)
 
     @property
     def meaning(self) -> str:
-        """What the comparison means, said once under its table and figure (MEANING of its test)."""
-        return MEANING[self.test]
+        """What the comparison means, said once under its table and figure (MEANING of its test), and what
+        the run changed of the protocol's scene, if anything."""
+        changed = (f" The protocol's scene was run with {', '.join(self.overrides)} (`demdeck lab run --set`)."
+                   if self.overrides else "")
+        return MEANING[self.test] + changed
 
     def concentration_text(self) -> str:
         if not math.isfinite(self.concentration_kg_m2):
@@ -164,8 +168,11 @@ def check_crush_lateral(lateral_grains: int) -> None:
 
 
 def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_grains: int, engine: str,
-                  crush_stresses_psi=None, crushing: bool = False, calibration: str | None = None) -> Path:
-    """Lay out (or, for the same test and product, reuse) the lab directory; returns its study file."""
+                  crush_stresses_psi=None, crushing: bool = False, calibration: str | None = None,
+                  overrides: list[str] = ()) -> Path:
+    """Lay out (or, for the same test, product and settings, reuse) the lab directory; returns its study
+    file. `overrides` (`lab run --set KEY=VALUE`) change the protocol's scene in every case: they are
+    checked on the study before anything is written, and lab.json records them."""
     from demdeck.fsutil import write_bytes_atomic, write_json_atomic
     from demdeck.outdir import claim_dir
 
@@ -177,7 +184,7 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
     text = protocol_text(test, info, lateral_grains, crush_stresses_psi, crushing, calibration)
     meta = {"test": test, "product": name, "family": info["family"], "grade": info["grade"],
             "role": info["role"], "replicates": replicates, "lateral_grains": lateral_grains, "engine": engine,
-            "crushing": crushing or test == "crush", "calibration": calibration}
+            "crushing": crushing or test == "crush", "calibration": calibration, "overrides": list(overrides)}
     if crush_stresses_psi is not None:
         meta["crush_stresses_psi"] = sorted({float(v) for v in crush_stresses_psi})
     out = Path(out)
@@ -188,20 +195,41 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
     if old is not None and old.get("calibration") != calibration:
         raise DemError(f"--out {out} holds the {test} test of {name} with calibration {old.get('calibration')}; "
                        f"choose a new folder for the run with calibration {calibration}")
+    if old is not None and old.get("overrides", []) != meta["overrides"]:
+        raise DemError(f"--out {out} holds the {test} test of {name} with settings "
+                       f"{old.get('overrides') or 'as the protocol has them'}; choose a new folder for the run with "
+                       f"{meta['overrides'] or 'the protocol settings'}")
     if old is not None and bool(old.get("crushing", test == "crush")) != meta["crushing"]:
         raise DemError(f"--out {out} holds the {test} test of {name} {'with' if old.get('crushing') else 'without'} "
                        f"crushing; choose a new folder for the run {'with' if crushing else 'without'} it")
-    claim_dir(out, "lab", test=test, product=name)
     if test == "conductivity":
-        write_bytes_atomic(out / SCENE_TOML, text.encode())
         study = (f"# demdeck lab run conductivity --product '{name}': the ISO 13503-5 scene at {replicates} "
                  f"replicate seed(s)\nname = \"lab_conductivity\"\nbase = \"{SCENE_TOML}\"\n"
                  f"engine = \"{engine}\"\nreplicates = {replicates}\n\n[sweep]\n")
     else:
         study = text.replace('engine = "liggghts"\n', f'engine = "{engine}"\nreplicates = {replicates}\n', 1)
+    if overrides:
+        _check_overrides(text if test == "conductivity" else None, study, overrides, engine)
+    claim_dir(out, "lab", test=test, product=name)
+    if test == "conductivity":
+        write_bytes_atomic(out / SCENE_TOML, text.encode())
     write_bytes_atomic(out / STUDY_TOML, study.encode())
     write_json_atomic(out / LAB_JSON, meta)
     return out / STUDY_TOML
+
+
+def _check_overrides(scene: str | None, study: str, overrides: list[str], engine: str) -> None:
+    """Expand the study with `overrides` in a scratch folder: a bad key or value gets its one sentence
+    (load_study's) before the lab directory is touched."""
+    import tempfile
+
+    from demdeck.sweep.studyfile import load_study
+
+    with tempfile.TemporaryDirectory(prefix="demdeck-lab-") as d:
+        if scene is not None:
+            (Path(d) / SCENE_TOML).write_text(scene, encoding="utf-8")
+        (Path(d) / STUDY_TOML).write_text(study, encoding="utf-8")
+        load_study(Path(d) / STUDY_TOML, overrides, engine=engine)
 
 
 def read_meta(lab_dir: Path) -> dict:
@@ -249,7 +277,8 @@ def compare(lab_dir: str | Path) -> Comparison:
     conc = settled.get("pack_areal_concentration_kg_m2", pd.Series(dtype=float))
     target = CONDUCTIVITY_CONCENTRATION_KG_M2 if meta["test"] == "conductivity" else CRUSH_CONCENTRATION_KG_M2
     return Comparison(df, float(conc.mean()) if len(conc) else math.nan, target, meta["test"],
-                      tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()))
+                      tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()),
+                      tuple(meta.get("overrides", ())))
 
 
 #: why a stage is no answer for the lab, beside the servo's and the creep's (stage_answers)
