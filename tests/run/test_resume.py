@@ -308,3 +308,44 @@ def test_a_run_stopped_by_sigterm_as_slurm_preempts_is_resumable(tmp_path):
     assert result["status"] == "failed" and "SIGTERM" in result["reason"], result
     assert resumable_case(out, prepare_scene(load_scene(PACK, []), "liggghts").scene_id)
     assert "resumable from the checkpoint" in run_cli("status", out).stdout
+
+
+@requires_liggghts
+@pytest.mark.engine
+def test_a_run_with_a_time_step_per_phase_resumes_on_its_stages_step(tmp_path):
+    """timestep.per_phase: a run killed in its first loading stage's settle loop (after the approach, on the
+    stage's step) resumes on that stage's step, says so in its own marker, and its time_s goes on from the
+    killed part's, as the uninterrupted run's does."""
+    from demdeck.rundir.markers import stage_ends
+    from demdeck.rundir.manifest import load_manifest
+
+    scene = tmp_path / "per_phase.toml"
+    scene.write_text(SETTLING.read_text().replace("rayleigh_fraction = 0.2\n",
+                                                  "rayleigh_fraction = 0.2\nper_phase = true\n"))
+    full = tmp_path / "full"
+    run_cli("run", scene, "--out", full, "--quiet", check=True)
+    phases = load_manifest(full).phase_dt_s
+    marks = stage_ends(full)
+    approach = marks.timesteps[1][0]
+    assert marks.timesteps[0] == (0, pytest.approx(phases["loose"])) and approach > marks.ends["fill"]
+    at_step = (approach + marks.plateau_from["load_2000psi"]) // 2
+    assert at_step - approach > 1000   # a checkpoint after the approach and before the kill
+
+    killed = tmp_path / "killed"
+    assert _kill_half_way(killed, at_step, scene=scene) != 0
+    ck = latest_checkpoint(killed)
+    assert ck.step > approach
+    proc = run_cli("run", "--resume", killed, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    again = stage_ends(killed).timesteps
+    assert again[:2] == marks.timesteps[:2]                                    # the killed part's own
+    assert (ck.step, pytest.approx(phases["load_2000psi"])) in again           # the resume's, at its checkpoint
+    assert again[-1] == (pytest.approx(marks.timesteps[-1][0], abs=4000), pytest.approx(phases["load_4000psi"]))
+    a, b = pd.read_csv(full / "stress.csv"), pd.read_csv(killed / "stress.csv")
+    before = a["step"] <= ck.step
+    pd.testing.assert_series_equal(a.loc[before, "time_s"], b.loc[before, "time_s"])
+    upper = b[b["wall"] == "upper"]
+    steps, times = upper["step"].to_numpy(), upper["time_s"].to_numpy()
+    rate = (times[1:] - times[:-1]) / (steps[1:] - steps[:-1])
+    assert rate.min() > 0 and rate.max() == pytest.approx(phases["loose"], rel=1e-6)
+    assert rate[steps[1:] > again[-1][0]] == pytest.approx(phases["load_4000psi"], rel=1e-6)
