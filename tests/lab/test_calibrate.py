@@ -160,3 +160,35 @@ def test_bad_crush_fit_arguments_are_one_sentence_and_write_nothing(tmp_path, ar
     assert proc.returncode == 1, proc.stderr                                # a DemError
     assert message in proc.stderr and "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "c").exists()
+
+
+def test_a_crush_case_too_weak_already_scores_on_its_fines_so_far_and_is_never_the_best(tmp_path):
+    """The mirror of the zero fines: a crush case with no answer (here one that failed, as a --timeout stops
+    it) whose fines so far already pass the lab's is scored on them, a lower bound that tells CMA-ES "too
+    weak"; below the lab's they say nothing, and the candidate fails as before. The fines so far are the last
+    crush round's of breakage.csv (a real run's, its loading stage named as a crush case's)."""
+    from demdeck.products.response import fines_so_far
+    from conftest import DATA
+
+    case = tmp_path / "study" / "cases" / "c1-liggghts"
+    case.mkdir(parents=True)
+    recorded = (DATA / "breakage_run" / "breakage.csv").read_text()
+    (case / "breakage.csv").write_text(recorded.replace("load_8000psi,", f"{calibrate.CRUSH_STAGE},"))
+    so_far = fines_so_far(case)[calibrate.CRUSH_STAGE]
+    assert so_far == pytest.approx(0.1859375)                      # its last round's
+    params = {"breakage.weibull_modulus": 3.0, calibrate.CRUSH_STRESS_KEY: 7500.0}
+    (tmp_path / "study" / "study.json").write_text(json.dumps(
+        {"cases": [{"case_id": "c1-liggghts", "scene_id": "c1", "engine": "liggghts", "params": params}]}))
+    got = calibrate._case_values(tmp_path / "study", "fines_fraction", ["breakage.weibull_modulus"])[(3.0,)]
+    assert got.values == {} and got.bounds == {7500.0: so_far}
+    assert got.too_weak({7500.0: 0.02, 10000.0: 0.044}) == {7500.0: so_far}
+    assert got.too_weak({7500.0: 0.5}) == {}                       # below the lab's: no side is known
+    rows = calibrate.fit_rows([CAL], "crush")
+    answered = calibrate.CaseValues({10000.0: 0.044}, [], {}, {7500.0: so_far})
+    weak = answered.too_weak({7500.0: 0.02, 10000.0: 0.044})
+    f = calibrate.objective({CAL: answered.scored() | weak}, rows, "fines_fraction")
+    assert f == pytest.approx(math.log(so_far / 0.02) ** 2 / 2) and f < calibrate.FAILED_OBJECTIVE
+    assert calibrate.objective({CAL: answered.scored()}, rows, "fines_fraction") == calibrate.FAILED_OBJECTIVE
+    history = [{"generation": 0, "evaluations": [{"objective": 0.1, "bounded_stresses_psi": [7500.0]},
+                                                 {"objective": 0.5, "bounded_stresses_psi": []}]}]
+    assert calibrate.best_evaluation(history)["objective"] == 0.5

@@ -25,6 +25,11 @@ a candidate with a stage that is no answer (its servo did not settle, or its pac
 stress: its value is that of a pack stopped at its cap; or its grains still crushed in the last crush round
 allowed: its fines a lower bound) scores FAILED_OBJECTIVE like a failed case, and its
 evaluation names those stages (`unsettled_stages`; "PRODUCT: STAGE" when the fit takes several products).
+The crush fit's one exception, the mirror of the zero fines: a crush pack with no answer (stopped by its
+--timeout, still crushing at max_rounds, drifting) whose fines so far (products.response.fines_so_far, its last
+recorded crush round) already pass the lab's is too weak by at least that much, and is scored with them as its
+value. Its objective is then a lower bound (the evaluation lists those stresses, `bounded_stresses_psi`), which
+tells CMA-ES the side it failed on; such an evaluation is never the fit's best.
 
 Writes DIR/calibration.json (the best parameters, every evaluation per generation with its objective and its
 value at each lab row, the lab rows used, the budget and seed, whether the grains crushed, the date and
@@ -36,7 +41,7 @@ no calibrated set (scene/materials.py refuses it).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -104,8 +109,9 @@ def parse_params(text: str) -> list[str]:
 
 #: the lab quantity each test's fit scores
 QUANTITY = {"conductivity": "conductivity_md_ft", "crush": "fines_fraction"}
-#: the crush case's stage whose closure stress a case sets (lab.protocols.CRUSH_STAGE)
-CRUSH_STRESS_KEY = "stages[crush].closure_stress_psi"
+#: the crush case's stage (lab.protocols.CRUSH_STAGE) and the key of the closure stress a case sets
+CRUSH_STAGE = "crush"
+CRUSH_STRESS_KEY = f"stages[{CRUSH_STAGE}].closure_stress_psi"
 
 
 def calibration_rows(product: str, test: str) -> pd.DataFrame:
@@ -176,11 +182,18 @@ def objective(values: dict[str, dict[float, float]], rows: pd.DataFrame, quantit
 @dataclass(frozen=True)
 class CaseValues:
     """One candidate's answers for one product: its value of the fit's quantity per closure stress at its
-    answered stages, the stages that are no answer (lab.compare.stage_answers), and per stress of a crush
-    pack the least fines it can report (products.response.fines_resolution)."""
+    answered stages, the stages that are no answer (lab.compare.stage_answers), per stress of a crush
+    pack the least fines it can report (products.response.fines_resolution), and per crush stress without an
+    answer the fines so far (products.response.fines_so_far: a lower bound)."""
     values: dict[float, float]
     unanswered: list[str]
     resolution: dict[float, float]
+    bounds: dict[float, float] = field(default_factory=dict)
+
+    def too_weak(self, lab: dict[float, float]) -> dict[float, float]:
+        """The stresses without an answer whose fines so far already pass the lab's `lab` {stress: value},
+        with those fines (the objective reads them: too weak by at least that much)."""
+        return {s: b for s, b in self.bounds.items() if s not in self.values and s in lab and b > lab[s]}
 
     def scored(self) -> dict[float, float]:
         """The values the objective reads: a crush pack's zero fines at its resolution (the most it can
@@ -203,9 +216,7 @@ def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple,
 
     resp, left_out = stage_answers(study_dir)
     out: dict[tuple, CaseValues] = {}
-    if not len(resp):
-        return out
-    for key, g in resp.groupby(keys):
+    for key, g in (resp.groupby(keys) if len(resp) else ()):
         key = key if isinstance(key, tuple) else (key,)
         ok = g[g["answer"]]
         stresses = [float(s) for s in ok["closure_stress_psi"]]
@@ -215,7 +226,29 @@ def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple,
         out[tuple(round(float(k), 12) for k in key)] = CaseValues(
             dict(zip(stresses, map(float, ok[quantity]))),
             [s for cid in dict.fromkeys(g["case_id"]) for s in left_out.get(str(cid), ([], ""))[0]], resolution)
+    if quantity == QUANTITY["crush"]:
+        _add_bounds(out, Path(study_dir), keys)
     return out
+
+
+def _add_bounds(out: dict[tuple, CaseValues], study_dir: Path, keys: list[str]) -> None:
+    """Into `out`, each crush case's fines so far where its stress has no answer (a case that failed, e.g.
+    by its --timeout, or whose stage is no answer): the cases of the study last run (study.json), keyed by
+    their values of `keys` as _case_values keys them."""
+    from demdeck.products.response import fines_so_far
+    from demdeck.sweep.state import CASES_DIR, read_study_dir
+
+    for case in read_study_dir(study_dir)["cases"]:
+        params = case.get("params", {})
+        try:
+            key = tuple(round(float(params[k]), 12) for k in keys)
+            stress = float(params[CRUSH_STRESS_KEY])
+        except (KeyError, TypeError, ValueError):
+            continue   # not a crush candidate's case
+        so_far = fines_so_far(Path(study_dir) / CASES_DIR / str(case["case_id"])).get(CRUSH_STAGE)
+        have = out.get(key, NO_VALUES)
+        if so_far is not None and stress not in have.values:
+            out[key] = CaseValues(have.values, have.unanswered, have.resolution, {**have.bounds, stress: so_far})
 
 
 def calibrate(products: list[str], test: str, names: list[str], out: Path, run_generation, *, budget: int,
@@ -292,30 +325,48 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
                 g[info["product"]] = values.get(tuple(round(c[p.path], 12) for p in params), NO_VALUES)
         bad = [[st if len(products) == 1 else f"{name}: {st}" for name, v in g.items() for st in v.unanswered]
                for g in got]   # per candidate: its stages that are no answer
-        scored = [{name: v.scored() for name, v in g.items()} for g in got]
-        # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it
-        fs = [FAILED_OBJECTIVE if b else objective(g, rows, quantity) for g, b in zip(scored, bad)]
+        lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
+               for name, g in rows[rows["quantity"] == quantity].groupby("product")}
+        weak = [{name: v.too_weak(lab.get(name, {})) for name, v in g.items()} for g in got]
+        scored = [{name: v.scored() | w[name] for name, v in g.items()} for g, w in zip(got, weak)]
+        # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it;
+        # but a crush pack too weak already (CaseValues.too_weak) is scored on its bound: a stress it leaves
+        # without a value still fails it (objective)
+        fs = [FAILED_OBJECTIVE if b and test != "crush" else objective(g, rows, quantity)
+              for g, b in zip(scored, bad)]
         done += len(xs)
         history.append({"generation": len(history), "evaluations": [
             {"params": {n: c[PARAMETERS[n].path] for n in names}, "objective": f,
              "unscored_stresses_psi": _unscored(sc, rows, quantity, products),
              "floored_stresses_psi": _per_product({name: v.floored() for name, v in g.items()}, products),
+             "bounded_stresses_psi": _per_product({name: sorted(w[name]) for name in g}, products),
              "values": _values({name: v.values for name, v in g.items()}, rows, quantity), "unsettled_stages": b}
-            for c, f, g, sc, b in zip(candidates, fs, got, scored, bad)]})
+            for c, f, g, sc, b, w in zip(candidates, fs, got, scored, bad, weak)]})
         if len(xs) == popsize:
             es.tell(xs, fs)
-        unsettled = sum(1 for b in bad if b)
+        unsettled = sum(1 for b, f in zip(bad, fs) if b and f >= FAILED_OBJECTIVE)
+        bounded = sum(1 for w in weak if any(w.values()))
         log(f"calibrate: generation {len(history) - 1}: best objective {min(fs):.4g} of {len(fs)} evaluation(s)"
             + (f"; {unsettled} unsettled (a stage did not settle, kept compacting at held stress or still "
                f"crushed in its last crush round), scored "
-               f"{FAILED_OBJECTIVE:g} like a failed case" if unsettled else ""))
+               f"{FAILED_OBJECTIVE:g} like a failed case" if unsettled else "")
+            + (f"; {bounded} too weak already (fines so far above the lab's), scored on that lower bound"
+               if bounded else ""))
         # written after every generation, so a fit stopped part-way keeps what it found ("complete": false)
         result = {**fixed, "history": history, "complete": done >= budget,
-                  "best": min((e for g in history for e in g["evaluations"]), key=lambda e: e["objective"]),
+                  "best": best_evaluation(history),
                   "date": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
         write_json_atomic(out / CALIBRATION_JSON, result)
         _figure(history, out / FIGURE, " + ".join(products))
     return result
+
+
+def best_evaluation(history: list[dict]) -> dict:
+    """The evaluation of least objective, of those whose objective is a value, not a lower bound
+    (`bounded_stresses_psi`); of all when every one is bounded."""
+    every = [e for g in history for e in g["evaluations"]]
+    valued = [e for e in every if not e.get("bounded_stresses_psi")]
+    return min(valued or every, key=lambda e: e["objective"])
 
 
 def fit_products(calibration: dict) -> list[str]:
@@ -407,22 +458,25 @@ def _study_text(settings: list[dict], engine: str, stresses: list[float] = ()) -
 def _figure(history: list[dict], path: Path, product: str) -> None:
     """The objective of every evaluation per generation (whole generations on the x axis, a generation's
     evaluations spread about it in their order): scored ones as
-    dots, those scored at a crush pack's resolution (no fines) as open circles, failed or unsettled ones as
-    crosses at FAILED_OBJECTIVE; the best so far as a line. The products go on lines of their own."""
+    dots, those scored at a crush pack's resolution (no fines) as open circles, those scored on their fines so
+    far (too weak: a lower bound) as triangles, failed or unsettled ones as crosses at FAILED_OBJECTIVE; the
+    best so far as a line. The products go on lines of their own."""
     from matplotlib.ticker import MaxNLocator
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    scored, floored, failed = ("scored", "no fines: at the pack's resolution",
-                               f"failed or no answer (scored {FAILED_OBJECTIVE:g})")
+    scored, floored, bounded, failed = ("scored", "no fines: at the pack's resolution",
+                                        "too weak: fines so far (a lower bound)",
+                                        f"failed or no answer (scored {FAILED_OBJECTIVE:g})")
     kinds = {scored: dict(marker="o", color="tab:gray", alpha=0.7, linestyle="none"),
              floored: dict(marker="o", markerfacecolor="none", color="tab:orange", linestyle="none"),
+             bounded: dict(marker="^", markerfacecolor="none", color="tab:purple", linestyle="none"),
              failed: dict(marker="x", color="tab:red", linestyle="none")}
     points: dict[str, tuple[list, list]] = {k: ([], []) for k in kinds}
     for g in history:
         n = len(g["evaluations"])
         for i, e in enumerate(g["evaluations"]):
-            kind = (failed if e["objective"] >= FAILED_OBJECTIVE else
+            kind = (failed if e["objective"] >= FAILED_OBJECTIVE else bounded if e.get("bounded_stresses_psi") else
                     floored if e.get("floored_stresses_psi") else scored)
             # spread a generation's evaluations a little along x, so that equal objectives stay countable
             points[kind][0].append(g["generation"] + 0.25 * (i - (n - 1) / 2) / max(n - 1, 1))
@@ -430,9 +484,8 @@ def _figure(history: list[dict], path: Path, product: str) -> None:
     for kind, (x, y) in points.items():
         if x:
             ax.plot(x, y, label=kind, **kinds[kind])
-    best = [min(e["objective"] for e in g["evaluations"]) for g in history]
-    ax.plot(range(len(best)), [min(best[: k + 1]) for k in range(len(best))], "-", color="tab:blue",
-            label="best so far")
+    best = [best_evaluation(history[: k + 1])["objective"] for k in range(len(history))]
+    ax.plot(range(len(best)), best, "-", color="tab:blue", label="best so far")
     ax.set_yscale("log")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("generation")

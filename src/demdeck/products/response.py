@@ -52,7 +52,8 @@ __all__ = ["RESPONSE_SCHEMA", "CORE_MARGIN_DIAMETERS", "CORE_MIN_DIAMETERS", "RA
            "pack_solid_fraction", "pack_areal_concentration_kg_m2", "platen_embedment", "core_box", "core_sides_diameters",
            "core_too_small_sentence", "stage_pack", "pore_scale",
            "PORE_SCALE_RESOLUTION", "predicted_pore_seconds", "response_table", "write_response", "unsettled_stages",
-           "stage_creep", "unstable_stages", "run_creep", "last_crush_steps", "crush_unfinished", "fines_resolution"]
+           "stage_creep", "unstable_stages", "run_creep", "last_crush_steps", "crush_unfinished", "fines_resolution",
+           "fines_so_far"]
 
 #: the core box stays this many largest grain diameters away from every wall and platen
 CORE_MARGIN_DIAMETERS = 2.0
@@ -685,6 +686,16 @@ def crush_unfinished(run_dir: str | os.PathLike) -> list[str]:
     if not isinstance(stages, dict):
         return []
     return [name for name, info in stages.items() if not info.get("finished", True)]
+
+
+def fines_so_far(run_dir: str | os.PathLike) -> dict[str, float]:
+    """Per stage, the fines fraction after the last crush round the run recorded (breakage.csv): of a stage
+    that is no answer (a run stopped part-way, a loop that still crushed at max_rounds, a drift) a lower bound
+    of what it would have reached, fines only growing; empty without breakage.csv."""
+    rounds = _rounds(Path(run_dir))
+    if rounds is None or not {"stage", "fines_fraction"} <= set(rounds.columns) or not len(rounds):
+        return {}
+    return {str(k): float(v) for k, v in rounds.groupby("stage", sort=False)["fines_fraction"].last().items()}
 
 
 def fines_resolution(run_dir: str | os.PathLike) -> float:
