@@ -312,6 +312,9 @@ def test_a_time_step_per_phase_keeps_each_phase_as_far_below_its_own_stable_step
     assert sum(n for _, n in runplan.predicted_stage_steps(scene, dt)) < \
         sum(n for _, n in runplan.predicted_stage_steps(shipped, dt))
     assert runplan.stability_problems(scene) == []
+    shown = run_cli("estimate", STUDIES / "proppant_compression.toml", "--set", PER_PHASE).stdout
+    assert "loose 1.76 dt, fill 1.76 dt, load_2000psi 1.2 dt, load_4000psi 1.07 dt, load_6000psi 1 dt" in shown
+    assert "time step per phase" not in run_cli("estimate", STUDIES / "proppant_compression.toml").stdout
 
 
 def test_a_phase_step_never_passes_the_rules_the_scenes_own_step_is_held_to():

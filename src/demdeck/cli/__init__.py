@@ -67,7 +67,7 @@ def cmd_estimate(args) -> int:
     from demdeck.units import psi_text
     from demdeck.cost import estimate, load_model
     from demdeck.engines import engine
-    from demdeck.runplan import stability_problems
+    from demdeck.runplan import phase_timesteps, stability_problems
     from demdeck.scene.load import load_scene
 
     loaded = load_scene(args.scene, args.overrides)
@@ -81,8 +81,10 @@ def cmd_estimate(args) -> int:
     targets = _stage_targets(loaded.scene)
     ins = insertion_forecast(loaded.scene, args.engine)
     refusal = _refusal(loaded, args.engine)   # what `run` and `render` would refuse, in their words
+    phases = phase_timesteps(loaded.scene, est.dt_s).by_phase([st.name for st in loaded.scene.stages])
     data = est.as_dict() | {"engine": args.engine, "problems": problems, "stage_targets": targets,
-                            "particles_predicted": ins.predicted, "refused": None if refusal is None else str(refusal)}
+                            "particles_predicted": ins.predicted, "refused": None if refusal is None else str(refusal),
+                            "phase_dt_s": phases}
     from demdeck.products.response import predicted_pore_seconds
 
     pore_s = predicted_pore_seconds(loaded.scene)
@@ -120,6 +122,8 @@ def cmd_estimate(args) -> int:
             *([("loaded pack's stable step", f"{limit['dt_s']:.4g} s ({limit['dt_s'] / est.rayleigh_time_s:.3g} T_R "
                                               f"at {limit['stress_pa'] / PSI_PA:.5g} psi; docs/timestep.md)")]
               if limit is not None else []),
+            *([("time step per phase", ", ".join(f"{k} {v / est.dt_s:.3g} dt" for k, v in phases.items())
+                + " (timestep.per_phase)")] if phases else []),
             ("Young's modulus used", f"{est.youngs_modulus_pa:.4g} Pa"),
             ("particles", f"{est.particles}"),
             ("particles inserted", f"{ins.predicted} predicted" + (
