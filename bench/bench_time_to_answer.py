@@ -19,6 +19,8 @@ within it (the whole +-2 SE interval inside the aim), outside it, or not resolve
 `BENCH_B_SET="KEY=VALUE ..."` runs B with these overrides too (a setting measured before it ships, e.g.
 `walls.servo.approach_vel_max_m_s=2.0`); its section is `time_to_answer_b_set`, so that the shipped
 settings' section stays. `BENCH_VARIANT_ONLY=1` leaves the blend out (the variant is the issue's aim).
+`BENCH_VARIANT="KEY=VALUE ..."` takes another variant (on both files): once B's settings were measured on the
+variant, it is no longer one nobody tuned for; its section is `time_to_answer_variant`.
 
 `python -m bench time_to_answer`.
 """
@@ -43,6 +45,8 @@ SHIPPED = ROOT / "studies" / "proppant_compression.toml"
 REFERENCE = ROOT / "studies" / "proppant_compression_reference.toml"
 #: the scene nobody tuned the shipped settings for: a sweep case (studies/proppant_sweep.toml) on both files
 VARIANT = ('material.proppant="resin_coated"', "particles.diameters_m=[0.0004]", "particles.fractions=[1.0]")
+#: another variant (BENCH_VARIANT, space-separated KEY=VALUE), in place of VARIANT
+OTHER_VARIANT = os.environ.get("BENCH_VARIANT", "").split()
 #: what the timed pairs leave out (no physics: the platen stress maps and meshes)
 NO_DUMPS = ["outputs.mesh_vtk_every_steps=0", "outputs.wall_stl_every_steps=0"]
 #: overrides of B only (BENCH_B_SET, space-separated KEY=VALUE): a setting measured before it ships
@@ -197,7 +201,7 @@ def main() -> None:
         tmp = Path(d)
         only = bool(os.environ.get("BENCH_VARIANT_ONLY"))
         shipped = None if only else _pairs(tmp, "s", seeds, [])
-        variant = _pairs(tmp, "v", seeds, list(VARIANT))
+        variant = _pairs(tmp, "v", seeds, OTHER_VARIANT or list(VARIANT))
         load1 = os.getloadavg()[0]
         body = [
             "## Time to answer" + (f", B with {' '.join(B_SET)}" if B_SET else ""),
@@ -214,7 +218,8 @@ def main() -> None:
         ]
         verdicts = []
         scenes = (("The shipped scene (30/70 blend of 0.3 / 0.4 mm silica sand)", shipped),
-                  ("The variant (resin-coated sand, monodisperse 0.4 mm: a sweep case)", variant))
+                  (f"The variant ({' '.join(OTHER_VARIANT)})" if OTHER_VARIANT else
+                   "The variant (resin-coated sand, monodisperse 0.4 mm: a sweep case)", variant))
         for title, (ra, rb) in ((t, r) for t, r in scenes if r is not None):
             lines, speedup, worst = scene_part(title, ra, rb)
             body += lines + [""]
@@ -231,8 +236,10 @@ def main() -> None:
                          f"{sweep[0] / sweep[1]:.2f}x."]
     flags = " ".join(f"{k}=1" for k in ("BENCH_CONVERGED", "BENCH_SWEEP", "BENCH_VARIANT_ONLY") if os.environ.get(k))
     flags += f' BENCH_B_SET="{" ".join(B_SET)}"' if B_SET else ""
+    flags += f" BENCH_VARIANT='{' '.join(OTHER_VARIANT)}'" if OTHER_VARIANT else ""
     flags += f" BENCH_REPEATS={repeats}" if repeats != 3 else ""
-    write_section("time_to_answer" + ("_b_set" if B_SET else ""), "\n".join(body),
+    write_section("time_to_answer" + ("_b_set" if B_SET else "") + ("_variant" if OTHER_VARIANT else ""),
+                  "\n".join(body),
                   f"{flags} python -m bench time_to_answer".strip())
 
 

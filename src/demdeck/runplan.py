@@ -199,12 +199,13 @@ def plateau_steps(scene: Scene, stage, dt: float) -> int:
 
 
 def characteristic_speed(scene: Scene) -> float:
-    """Impact speed that sets the Hertz contact time: the servo's top speed, or a fall over the box."""
+    """Impact speed that sets the Hertz contact time: the servo's top speed (its approach's, where faster),
+    or a fall over the box."""
     speeds = [scene.contact.characteristic_velocity_m_s]
     for p in scene.insertion.particles or []:
         speeds.append(math.sqrt(sum(v * v for v in p.velocity_m_s)))
     if scene.walls.servo is not None:
-        speeds.append(scene.walls.servo.vel_max_m_s)
+        speeds += [scene.walls.servo.vel_max_m_s, approach_speed(scene.walls.servo)]
     g = math.sqrt(sum(a * a for a in scene.gravity_m_s2))
     if g > 0:
         speeds.append(math.sqrt(2 * g * max(scene.domain.size_m)))

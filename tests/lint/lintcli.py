@@ -14,7 +14,7 @@ COMMAND = [sys.executable, "-m", "demdeck.cli"]
 DATA = Path(__file__).resolve().parents[1] / "data" / "lint"
 GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 #: the platens of the golden decks: (lower z, upper z, half width) in metres
-PLATENS = {"smoke": (0.0, 0.004, 0.001), "proppant_compression": (0.0, 0.0037, 0.002)}
+PLATENS = {"smoke": (0.0, 0.004, 0.001), "proppant_compression": (0.0, 0.004111, 0.002)}
 
 
 def demdeck(*args, cwd=None, timeout=300) -> subprocess.CompletedProcess:

@@ -45,7 +45,7 @@ def test_side_planes_bound_the_plates_and_the_insertion_box():
     assert walls.bounds_along(2, -1.0, 1.0) == (-1.0, 1.0)      # no plane across z
     assert plate_extent(scene, "z") == ((-0.002, 0.002), (-0.002, 0.002))
     lo, hi = runplan.insertion_box(scene)
-    assert (lo[0], hi[0], lo[2], hi[2]) == (-0.002, 0.002, 0.0, 0.0037)
+    assert (lo[0], hi[0], lo[2], hi[2]) == (-0.002, 0.002, 0.0, 0.004111)
 
 
 def test_the_servo_loads_against_the_nearest_wall_ahead_of_it():

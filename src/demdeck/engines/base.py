@@ -296,9 +296,8 @@ def stage_manifest(windows: list[dict], settles: dict[str, dict]) -> list[dict]:
 def frame_sections(env, scene: Scene, dt: float, rayleigh: float) -> list[str]:
     """The sections every deck has after its contact law, in each engine's syntax: the timestep (with its
     Rayleigh fraction; the loose phases' with timestep.per_phase) and, when the scene has any, gravity."""
-    from demdeck.rundir.deck import render
-
     from demdeck import runplan
+    from demdeck.rundir.deck import render
 
     phases = runplan.phase_timesteps(scene, dt)
     out = [render(env, "timestep.j2", dt=phases.loose, top=dt, phases=phases.varies, rayleigh=rayleigh,
