@@ -281,16 +281,17 @@ def test_progress_reads_against_the_predicted_steps_not_the_caps(tmp_path):
 
 # ---------------------------------------------------------------- a time step per phase (issue 25 item 3)
 PER_PHASE = "timestep.per_phase=true"
+ONE_STEP = "timestep.per_phase=false"
 
 
 def test_a_time_step_per_phase_keeps_each_phase_as_far_below_its_own_stable_step():
     """Each phase at the top stage's margin below its own stress's stable step: the loose phases at the
     seating stress, each loading stage at its closure stress, the top stage at the scene's dt; without
     per_phase, one step for all."""
-    shipped = load_scene(STUDIES / "proppant_compression.toml").scene
+    one_step = load_scene(STUDIES / "proppant_compression.toml", overrides=[ONE_STEP]).scene
     scene = load_scene(STUDIES / "proppant_compression.toml", overrides=[PER_PHASE]).scene
     dt, tr = runplan.timestep(scene)
-    one = runplan.phase_timesteps(shipped, dt)
+    one = runplan.phase_timesteps(one_step, dt)
     assert not one.varies and one.loose == dt and set(one.stages) == {dt} and one.by_phase(["x"]) == {}
     ph = runplan.phase_timesteps(scene, dt)
     top = runplan.loaded_step_limit(scene)["dt_s"]
@@ -308,13 +309,14 @@ def test_a_time_step_per_phase_keeps_each_phase_as_far_below_its_own_stable_step
     assert stages["load_2000psi"][1] / dt == pytest.approx(3 ** (1 / 6), rel=0.02)
     assert ph.seat_fraction == pytest.approx(200 / 2000)
     # the same simulated growth in fewer steps; fewer steps predicted to the answer
-    assert runplan.start_steps(scene, dt) < runplan.start_steps(shipped, dt) / 1.6
+    assert runplan.start_steps(scene, dt) < runplan.start_steps(one_step, dt) / 1.6
     assert sum(n for _, n in runplan.predicted_stage_steps(scene, dt)) < \
-        sum(n for _, n in runplan.predicted_stage_steps(shipped, dt))
+        sum(n for _, n in runplan.predicted_stage_steps(one_step, dt))
     assert runplan.stability_problems(scene) == []
     shown = run_cli("estimate", STUDIES / "proppant_compression.toml", "--set", PER_PHASE).stdout
     assert "loose 1.76 dt, fill 1.76 dt, load_2000psi 1.2 dt, load_4000psi 1.07 dt, load_6000psi 1 dt" in shown
-    assert "time step per phase" not in run_cli("estimate", STUDIES / "proppant_compression.toml").stdout
+    assert "time step per phase" not in run_cli("estimate", STUDIES / "proppant_compression.toml", "--set",
+                                                ONE_STEP).stdout
 
 
 def test_a_phase_step_never_passes_the_rules_the_scenes_own_step_is_held_to():
