@@ -204,10 +204,11 @@ def main() -> None:
         variant = _pairs(tmp, "v", seeds, OTHER_VARIANT or list(VARIANT))
         load1 = os.getloadavg()[0]
         body = [
-            "## Time to answer" + (f", B with {' '.join(B_SET)}" if B_SET else ""),
+            "## Time to answer" + (f", B with {' '.join(B_SET)}" if B_SET else "")
+            + (", a variant the shipped settings were not measured on" if OTHER_VARIANT else ""),
             "",
             f"Reference (A: `{REFERENCE.relative_to(ROOT)}`, random insertion at 0.35, fixed stage durations, kp 1) "
-            f"against shipped (B: `{SHIPPED.relative_to(ROOT)}`, grown dense start, stages that end when the servo "
+            f"against shipped (B: `{SHIPPED.relative_to(ROOT)}`, grown dense start, a time step per phase, stages that end when the servo "
             f"has settled{''.join(f', --set {o}' for o in B_SET)}), {repeats} pairs per scene, pair k at the k-th replicate seed, A and B of a pair run side "
             "by side (two processes at once; without the platen stress maps and meshes, which change no physics). "
             f"The aim (issue 25): at least {AIM_SPEEDUP:g}x fewer engine seconds on a variant nobody tuned for, with "
