@@ -1,4 +1,6 @@
-"""A time step per phase (issue 25 item 3), measured on edited decks before anything is built.
+"""A time step per phase (issue 25 item 3), measured on edited decks before it was built (`timestep.per_phase`
+since: runplan.phase_timesteps, measured in `python -m bench time_to_answer`). The decks here are rendered
+with one step (`timestep.per_phase=false`, the shipped file has it on now) and edited as before.
 
 demdeck runs a whole deck at one time step: the scene's fraction of the Rayleigh time, which
 `runplan.loaded_step_limit` checks against the loaded pack's stable step at the top closure stress. That step
@@ -88,7 +90,7 @@ def phase_deck(text: str) -> tuple[str, dict[str, float]]:
 
 
 def _render(out: Path, seed: int) -> None:
-    sets = [*VARIANT, *NO_DUMPS, f"insertion.seed={seed}", *EXTRA]
+    sets = [*VARIANT, *NO_DUMPS, f"insertion.seed={seed}", "timestep.per_phase=false", *EXTRA]
     demdeck("render", str(SHIPPED), "--out", str(out), *[a for s in sets for a in ("--set", s)])
 
 
