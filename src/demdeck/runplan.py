@@ -497,7 +497,8 @@ def phase_timesteps(scene: Scene, dt: float) -> PhaseTimesteps:
     top stage's: dt x stable_step_at(sigma) / stable_step_at(sigma_top), sigma a loading stage's closure
     stress, or the seating stress (response.seating_stress_pa, at most the first target) for the loose phases,
     whose pack carries at most that (the servo holds the growing grains below it, the approach ends there).
-    The step grows about as sigma^(-1/6) (loaded_step_limit). Each is capped by the rules the scene's own
+    The step grows about as sigma^(-1/6) (loaded_step_limit). A scene that crushes keeps one step
+    (per_phase_warnings says why). Each is capped by the rules the scene's own
     step is checked against (stability_problems): DENSE_PACK_MAX_FRACTION of the Rayleigh time,
     MIN_STEPS_PER_CONTACT steps per Hertz contact, and PHASE_SERVO_MARGIN of the servo's speed limit; never
     below `dt`. Measured before it was built: bench/phase_timestep.py, BENCHMARKS "a time step per phase"."""
@@ -505,7 +506,7 @@ def phase_timesteps(scene: Scene, dt: float) -> PhaseTimesteps:
     stresses = [s.target_stress_pa for s in scene.stages]
     loaded = [p for p in stresses if p is not None]
     servo = scene.walls.servo
-    if not scene.timestep.per_phase or not loaded or servo is None:
+    if not scene.timestep.per_phase or scene.breakage.enabled or not loaded or servo is None:
         return PhaseTimesteps(dt, (dt,) * n, None)
     tr = timestep(scene)[1]
     th = hertz_time(scene)[0]
@@ -643,7 +644,19 @@ def seating_stress_warnings(scene: Scene) -> list[str]:
             f"response.seating_stress_pa at most {first:.4g} Pa to start the strain in it"]
 
 
+def per_phase_warnings(scene: Scene) -> list[str]:
+    """timestep.per_phase in a scene that crushes: it runs at one step (phase_timesteps)."""
+    if not (scene.timestep.per_phase and scene.breakage.enabled):
+        return []
+    return ["timestep.per_phase is set, but a scene with breakage.enabled runs the whole deck at its one time step "
+            "(dt): its crush rounds grow their fragments on it, and a crushing pack tried with a step per phase "
+            "made 2.3x the fines at 6000 psi (tests/data/crush_pack.toml, one seed, not yet understood: "
+            "docs/time_to_answer.md); set timestep.per_phase = false to silence this"]
+
+
 def scene_warnings(scene: Scene) -> list[str]:
     """What a valid scene should hear before it runs: stage names that promise another psi target, density
-    scaling that moves the strain's origin, a first target below the seating stress."""
-    return stage_target_warnings(scene) + density_scaling_warnings(scene) + seating_stress_warnings(scene)
+    scaling that moves the strain's origin, a first target below the seating stress, a time step per phase
+    that a crushing scene does not take."""
+    return (stage_target_warnings(scene) + density_scaling_warnings(scene) + seating_stress_warnings(scene)
+            + per_phase_warnings(scene))

@@ -182,6 +182,13 @@ CONTROL_LINES = [re.compile(r) for r in (
     rf"jump SELF {_N}_loop",
     rf'print "demdeck stage {_N} (?:plateau from|ends at) step \$\(step\)"',
     r'print "demdeck growth ends at step \$\(step\)"',
+    # a time step per phase: each change's marker, and the first loading stage's approach loop
+    rf'print "demdeck timestep {_X} from step \$\(step\)"',
+    rf"label {_N}_approach(?:ed)?",
+    rf'if "\$\{{({_N})_push\}} >= {_X}" then "jump SELF \1_approached"',
+    rf'if "\$\(step\) >= \$\{{({_N})_cap\}}" then "jump SELF \1_approached"',
+    rf"jump SELF {_N}_approach",
+    rf'print "demdeck stage {_N} approach ends at step \$\(step\)"',
     # LAMMPS checkpoints: the servo's variables, by their names, at each checkpoint's step
     rf'fix checkpoint_state all print \d+ "\$\(step\)(?: \$\(v_{_N}:%\.17g\))+" file post/checkpoint_state\.txt '
     rf'screen no title "step(?: {_N})+"',

@@ -330,11 +330,16 @@ def test_a_phase_step_never_passes_the_rules_the_scenes_own_step_is_held_to():
     assert all(dt <= d <= physics.DENSE_PACK_MAX_FRACTION * tr for d in ph.stages)
 
 
-def test_a_time_step_per_phase_is_refused_with_crushing_naming_the_field():
-    proc = run_cli("estimate", SMOKE, "--set", "breakage.enabled=true", "--set", "breakage.fines_below_m=0.0002",
-                   "--set", PER_PHASE, check=False)
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    assert "timestep.per_phase cannot be used with breakage.enabled" in proc.stderr
+def test_a_crushing_scene_keeps_one_time_step_and_says_so():
+    """A scene that crushes runs at its one step whatever timestep.per_phase says, and is told why."""
+    sets = ["breakage.enabled=true", "breakage.fines_below_m=0.0002"]
+    scene = load_scene(SMOKE, overrides=[*sets, PER_PHASE]).scene
+    dt = runplan.timestep(scene)[0]
+    assert not runplan.phase_timesteps(scene, dt).varies
+    assert runplan.per_phase_warnings(load_scene(SMOKE, overrides=sets).scene) == []
+    proc = run_cli("estimate", SMOKE, *[a for o in [*sets, PER_PHASE] for a in ("--set", o)], check=False)
+    assert proc.returncode == 0 and "time step per phase" not in proc.stdout
+    assert "timestep.per_phase is set, but a scene with breakage.enabled runs the whole deck at its one" in proc.stderr
 
 
 @pytest.mark.parametrize("engine", [pytest.param("liggghts", marks=requires_liggghts),

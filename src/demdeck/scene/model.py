@@ -254,7 +254,8 @@ class TimestepSpec(Model):
     #: a time step per phase (runplan.phase_timesteps): the loose phases (growth, relaxation, the stages
     #: before the first closure stress and the first loading stage's approach to the seating stress) and
     #: each loading stage run at the same margin below their own stress's stable step as the top stage
-    #: has below its own; dt above is the top stage's. False: the whole deck at dt.
+    #: has below its own; dt above is the top stage's. False, or a scene that crushes (breakage.enabled, with
+    #: a warning: runplan.per_phase_warnings): the whole deck at dt.
     per_phase: Annotated[StrictBool, Field(exclude_if=lambda v: v is False)] = False
 
     @model_validator(mode="after")
@@ -687,9 +688,6 @@ class Scene(Model):
                 raise ValueError("breakage fields are set but breakage.enabled is false; set enabled = true "
                                  "or drop the [breakage] section")
             return
-        if self.timestep.per_phase:
-            raise ValueError("timestep.per_phase cannot be used with breakage.enabled: the crush rounds grow "
-                             "their fragments on the scene's one time step (set per_phase = false)")
         if self.contact.model != "hertz" or self.contact.cohesion_energy_density_j_m3 is not None:
             raise ValueError("breakage.enabled needs contact.model = \"hertz\" without cohesion (a grain's "
                              "wall contact force is its Hertz overlap force)")
