@@ -292,7 +292,7 @@ def predicted_stage_steps(scene: Scene, dt: float, capped: bool = True) -> list[
         if target is not None:
             prev = target
     if scene.breakage.enabled:   # the crush rounds come on top of each stage (a cap does not bound them)
-        out = [(name, n + crush_steps(scene, st, dt)) for st, (name, n) in zip(scene.stages, out)]   # one dt
+        out = [(name, n + crush_steps(scene, st, dt)) for st, (name, n) in zip(scene.stages, out)]   # one step: it crushes
     return out
 
 
