@@ -48,6 +48,7 @@ import pandas as pd
 
 from demdeck.errors import DemError
 from demdeck.figures import pyplot
+from demdeck.lab.protocols import CRUSH_STAGE
 
 
 @dataclass(frozen=True)
@@ -109,8 +110,7 @@ def parse_params(text: str) -> list[str]:
 
 #: the lab quantity each test's fit scores
 QUANTITY = {"conductivity": "conductivity_md_ft", "crush": "fines_fraction"}
-#: the crush case's stage (lab.protocols.CRUSH_STAGE) and the key of the closure stress a case sets
-CRUSH_STAGE = "crush"
+#: the key of the closure stress a crush case sets, on its stage lab.protocols.CRUSH_STAGE
 CRUSH_STRESS_KEY = f"stages[{CRUSH_STAGE}].closure_stress_psi"
 
 
@@ -309,6 +309,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
               "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
               "budget": budget, "popsize": popsize, "seed": seed, "lateral_grains": lateral_grains,
               "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__}
+    lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
+           for name, g in rows[rows["quantity"] == quantity].groupby("product")}   # {product: {stress: value}}
     history, done = [], 0
     while done < budget:
         xs = es.ask()[: budget - done]
@@ -325,8 +327,6 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
                 g[info["product"]] = values.get(tuple(round(c[p.path], 12) for p in params), NO_VALUES)
         bad = [[st if len(products) == 1 else f"{name}: {st}" for name, v in g.items() for st in v.unanswered]
                for g in got]   # per candidate: its stages that are no answer
-        lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
-               for name, g in rows[rows["quantity"] == quantity].groupby("product")}
         weak = [{name: v.too_weak(lab.get(name, {})) for name, v in g.items()} for g in got]
         scored = [{name: v.scored() | w[name] for name, v in g.items()} for g, w in zip(got, weak)]
         # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it;

@@ -689,9 +689,10 @@ def crush_unfinished(run_dir: str | os.PathLike) -> list[str]:
 
 
 def fines_so_far(run_dir: str | os.PathLike) -> dict[str, float]:
-    """Per stage, the fines fraction after the last crush round the run recorded (breakage.csv): of a stage
-    that is no answer (a run stopped part-way, a loop that still crushed at max_rounds, a drift) a lower bound
-    of what it would have reached, fines only growing; empty without breakage.csv."""
+    """Per stage, the fines fraction of the last crush round the run recorded (breakage.csv's fines_fraction,
+    which the driver counts before that round's own crushing): of a stage that is no answer (a run stopped
+    part-way, a loop that still crushed at max_rounds, a drift) a lower bound of what it would have reached,
+    fines only growing; empty without breakage.csv."""
     rounds = _rounds(Path(run_dir))
     if rounds is None or not {"stage", "fines_fraction"} <= set(rounds.columns) or not len(rounds):
         return {}
