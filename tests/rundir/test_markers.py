@@ -45,3 +45,13 @@ def test_stage_windows_run_to_the_real_ends(tmp_path):
 
 def test_a_directory_without_markers_says_nothing(tmp_path):
     assert stage_ends(tmp_path) == StageMarks()
+
+
+def test_time_step_markers_take_numbers_only(tmp_path):
+    # the deck's own form (timestep_switch.j2 prints the step as Python writes it), and a hand-written deck's
+    # lines that look like one but carry no number: ignored, not a ValueError
+    (tmp_path / SCREEN).write_text("demdeck timestep 4.4e-08 from step 0\n"
+                                   "demdeck timestep 2.5e-08 from step 1200\n"
+                                   "demdeck timestep ${dt} from step 1300\n"
+                                   "demdeck timestep 1.2.3 from step 1400\n")
+    assert stage_ends(tmp_path).timesteps == ((0, 4.4e-08), (1200, 2.5e-08))

@@ -40,6 +40,7 @@ from demdeck.errors import DemError
 from demdeck.rundir.names import child_status_name, log_name
 
 if TYPE_CHECKING:
+    from demdeck.runplan import PhaseTimesteps
     from demdeck.scene.meshes import WallMesh
     from demdeck.scene.model import Scene
     from demdeck.scene.walls import Platen
@@ -204,15 +205,15 @@ def settle_context(w: dict, column: int, target_force: float) -> dict | None:
 
 
 def approach_context(env, scene: Scene, windows: list[dict], target_forces: list[float | None], reading: str,
-                     fast: str, slow: str, dt: float) -> dict | None:
+                     fast: str, slow: str, phases: PhaseTimesteps) -> dict | None:
     """The approach of the first loading stage for settle.j2, where it has one: a fast approach
     (walls.servo.approach_vel_max_m_s, until the force on the platen first reaches
     runplan.APPROACH_CONTACT_FRACTION of the target), or the loose phases' time step (timestep.per_phase, until
-    it reaches the seating stress: runplan.phase_timesteps `seat_fraction`), or both (until the first of the
-    two). It holds that stage's window name, the servo law at the approach speed (`fast`) and after it
-    (`slow`), the engine's reading of the force on the platen along its axis, the force that ends the
-    approach, and `switch`, the deck's change to the stage's own step (None without a time step per phase;
-    `dt` is the scene's). None without an approach."""
+    it reaches the seating stress: `phases`, the deck's runplan.PhaseTimesteps, its `seat_fraction`), or both
+    (until the first of the two). It holds that stage's window name, the servo law at the approach speed
+    (`fast`) and after it (`slow`), the engine's reading of the force on the platen along its axis, the force
+    that ends the approach, and `switch`, the deck's change to the stage's own step (None without a time step
+    per phase). None without an approach."""
     from demdeck import runplan
     from demdeck.rundir.deck import Section
 
@@ -220,8 +221,7 @@ def approach_context(env, scene: Scene, windows: list[dict], target_forces: list
     k = next((i for i, f in enumerate(target_forces) if f is not None), None)
     if servo is None or k is None or windows[k].get("settle") is None:
         return None
-    phases = runplan.phase_timesteps(scene, dt)
-    loose = phases.varies and phases.seat_fraction is not None
+    loose = seated_stage(windows, phases) == k
     fractions = ([runplan.APPROACH_CONTACT_FRACTION] if servo.approach_vel_max_m_s is not None else []) + (
         [phases.seat_fraction] if loose else [])
     if not fractions:
@@ -232,18 +232,22 @@ def approach_context(env, scene: Scene, windows: list[dict], target_forces: list
                 switch=timestep_switch(env, phases.stages[k]) if loose else None)
 
 
-def stage_timestep_switches(env, scene: Scene, windows: list[dict], dt: float) -> list:
-    """Per stage window, the deck's change of time step at its start (timestep.per_phase), None where the
-    step stays: the step before the stage's, the loose phases' before the first (the first loading stage
-    with an approach changes it at the approach's end instead: approach_context)."""
-    from demdeck import runplan
+def seated_stage(windows: list[dict], phases: PhaseTimesteps) -> int | None:
+    """The stage window whose approach ends the loose phases' time step (`phases`: runplan.PhaseTimesteps):
+    the first loading stage, where it settles and its step changes within it (seat_fraction); else None."""
+    if not phases.varies or phases.seat_fraction is None:
+        return None
+    first = next((k for k, w in enumerate(windows) if w["target_stress_pa"] is not None), None)
+    return first if first is not None and windows[first].get("settle") is not None else None
 
-    phases = runplan.phase_timesteps(scene, dt)
+
+def stage_timestep_switches(env, windows: list[dict], phases: PhaseTimesteps) -> list:
+    """Per stage window, the deck's change of time step at its start (timestep.per_phase; `phases`: the
+    deck's runplan.PhaseTimesteps), None where the step stays: the step before the stage's, the loose phases'
+    before the first (the seated stage changes it at its approach's end instead: approach_context)."""
     if not phases.varies:
         return [None] * len(windows)
-    first = next((k for k, w in enumerate(windows) if w["target_stress_pa"] is not None), None)
-    seated = (first if phases.seat_fraction is not None and first is not None
-              and windows[first].get("settle") is not None else None)
+    seated = seated_stage(windows, phases)
     out, current = [], phases.loose
     for k, step in enumerate(phases.stages):
         out.append(None if step == current or k == seated else timestep_switch(env, step))
@@ -251,12 +255,10 @@ def stage_timestep_switches(env, scene: Scene, windows: list[dict], dt: float) -
     return out
 
 
-def resume_timestep(env, scene: Scene, window: dict, dt: float):
+def resume_timestep(env, window: dict, phases: PhaseTimesteps):
     """The resume deck's time step for a stage window it goes on with (its own: a resumed first loading stage
-    goes on after its approach), None without a time step per phase."""
-    from demdeck import runplan
-
-    return timestep_switch(env, window["dt_s"]) if runplan.phase_timesteps(scene, dt).varies else None
+    goes on after its approach), None without a time step per phase (`phases`: runplan.PhaseTimesteps)."""
+    return timestep_switch(env, window["dt_s"]) if phases.varies else None
 
 
 def timestep_switch(env, dt: float):
@@ -293,13 +295,12 @@ def stage_manifest(windows: list[dict], settles: dict[str, dict]) -> list[dict]:
     return out
 
 
-def frame_sections(env, scene: Scene, dt: float, rayleigh: float) -> list[str]:
+def frame_sections(env, scene: Scene, dt: float, rayleigh: float, phases: PhaseTimesteps) -> list[str]:
     """The sections every deck has after its contact law, in each engine's syntax: the timestep (with its
-    Rayleigh fraction; the loose phases' with timestep.per_phase) and, when the scene has any, gravity."""
-    from demdeck import runplan
+    Rayleigh fraction; the loose phases' with timestep.per_phase, `phases`: runplan.PhaseTimesteps) and, when
+    the scene has any, gravity."""
     from demdeck.rundir.deck import render
 
-    phases = runplan.phase_timesteps(scene, dt)
     out = [render(env, "timestep.j2", dt=phases.loose, top=dt, phases=phases.varies, rayleigh=rayleigh,
                   fraction=dt / rayleigh)]
     g = math.sqrt(sum(a * a for a in scene.gravity_m_s2))
@@ -323,17 +324,17 @@ def wall_entry(platen: Platen, vtk_pattern: str | None = None, stl_pattern: str 
                 vtk_pattern=vtk_pattern, stl_pattern=stl_pattern)
 
 
-def deck_manifest(engine: str, scene: Scene, dt: float, total_steps: int, walls: list[dict],
+def deck_manifest(engine: str, scene: Scene, dt: float, phases: PhaseTimesteps, total_steps: int, walls: list[dict],
                   columns: list[str], stages: list[dict], stage_dumps: list[dict], growth_end: int | None,
                   **extra) -> dict:
-    """What both backends' manifests hold (outputs.json; `extra`: the engine's own entries): the averages
-    file and its columns (none without walls), the stages, the stage dumps, the trajectory."""
-    from demdeck import runplan
+    """What both backends' manifests hold (outputs.json; `extra`: the engine's own entries): the time steps
+    (`dt`, the scene's; `phases`, runplan.PhaseTimesteps), the averages file and its columns (none without
+    walls), the stages, the stage dumps, the trajectory."""
     from demdeck.rundir.manifest import VERSION
 
     out = scene.outputs
-    phases = runplan.phase_timesteps(scene, dt).by_phase([s.name for s in scene.stages])
-    manifest = dict(version=VERSION, engine=engine, dt_s=dt, phase_dt_s=phases, output_every=out.every_steps,
+    manifest = dict(version=VERSION, engine=engine, dt_s=dt,
+                    phase_dt_s=phases.by_phase([s.name for s in scene.stages]), output_every=out.every_steps,
                     total_steps=total_steps,
                     walls=walls, averages=dict(file="post/wall_forces.txt", columns=columns) if columns else None,
                     stages=stages, stage_dumps=stage_dumps, periodic=list(scene.domain.periodic),

@@ -110,6 +110,11 @@ def parse_params(text: str) -> list[str]:
 
 #: the lab quantity each test's fit scores
 QUANTITY = {"conductivity": "conductivity_md_ft", "crush": "fines_fraction"}
+#: whether each test's candidate is one pack taken through every stress (a staircase: a stage without an
+#: answer fails the whole candidate, for every stage after it starts from that pack), or a fresh pack per
+#: stress, one case each (a stress without an answer leaves only its own row unscored, objective, or
+#: scored on its bound, CaseValues.too_weak)
+STAIRCASE = {"conductivity": True, "crush": False}
 #: the key of the closure stress a crush case sets, on its stage lab.protocols.CRUSH_STAGE
 CRUSH_STRESS_KEY = f"stages[{CRUSH_STAGE}].closure_stress_psi"
 
@@ -332,7 +337,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
         # an unsettled candidate is no answer: penalised like a failed one, so CMA-ES is never rewarded for it;
         # but a crush pack too weak already (CaseValues.too_weak) is scored on its bound: a stress it leaves
         # without a value still fails it (objective)
-        fs = [FAILED_OBJECTIVE if b and test != "crush" else objective(g, rows, quantity)
+        fs = [FAILED_OBJECTIVE if b and STAIRCASE[test] else objective(g, rows, quantity)
               for g, b in zip(scored, bad)]
         done += len(xs)
         history.append({"generation": len(history), "evaluations": [
@@ -412,7 +417,7 @@ def _scene_text(test: str, info: dict, rows: pd.DataFrame, lateral_grains: int, 
 def _stresses(test: str, rows: pd.DataFrame, info: dict) -> list[float]:
     """The closure stresses a crush candidate runs at, one fresh pack each (the product's rows'); none for
     conductivity (one case runs the whole staircase)."""
-    if test != "crush":
+    if STAIRCASE[test]:
         return []
     return sorted({float(s) for s in rows.loc[rows["product"] == info["product"], "closure_stress_psi"]})
 

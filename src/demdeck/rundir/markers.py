@@ -30,7 +30,7 @@ def find_log(folder: Path, engines: Iterable[str] | None = None) -> Path | None:
 
 
 _MARK = re.compile(r"^demdeck (?:stage (\w+) (ends at|hit its cap at|plateau from)|(growth) ends at"
-                   r"|timestep (\S+) from) step (\d+)\s*$", re.M)
+                   r"|timestep (\d+(?:\.\d+)?(?:[eE][-+]?\d+)?) from) step (\d+)\s*$", re.M)
 
 
 @dataclass(frozen=True)

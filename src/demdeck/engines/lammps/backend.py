@@ -222,7 +222,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                            youngs=grain.youngs_modulus_pa, poisson=grain.poissons_ratio,
                            wall_youngs=plate.youngs_modulus_pa, wall_poisson=plate.poissons_ratio,
                            wall_equivalent=[e_eq, nu_eq]))
-    sections += frame_sections(env, scene, dt, tr)
+    phases = runplan.phase_timesteps(scene, dt)   # the deck's steps, one for every part that asks
+    sections += frame_sections(env, scene, dt, tr, phases)
 
     if walls.planes:
         planes = []
@@ -302,7 +303,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     if servo_mesh is not None:
         servo_ctx = dict(forces=Word(f"force_{servo_mesh.name}"), component=1 + servo_mesh.axis,
                          vel_max=servo.vel_max_m_s, kp=servo.kp, ki=servo.ki, kd=servo.kd,
-                         dt=runplan.phase_timesteps(scene, dt).loose)   # each stage's law: at its own step
+                         dt=phases.loose)   # each stage's law: at its own step
         for to, resumed in ((sections, False), (resume_sections, True)):
             to.append(render(env, "servo.j2", name=Word(servo_mesh.name),
                              displacement=Word(f"servo_{servo_mesh.name}_disp"), resumed=resumed,
@@ -336,14 +337,14 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     targets = [runplan.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh is not None
                else None for w in windows]
     approach = None
-    switches = stage_timestep_switches(env, scene, windows, dt)
+    switches = stage_timestep_switches(env, windows, phases)
     if servo_ctx is not None:
         k = next((i for i, t in enumerate(targets) if t is not None), None)
         if k is not None:
             fast = _servo_stage(env, dict(servo_ctx, vel_max=runplan.approach_speed(servo)), targets[k])
             reading = Word(f"c_{servo_ctx['forces']}[{servo_ctx['component']}]")
             slow = _servo_stage(env, dict(servo_ctx, dt=windows[k]["dt_s"]), targets[k])
-            approach = approach_context(env, scene, windows, targets, reading, fast, slow, dt)
+            approach = approach_context(env, scene, windows, targets, reading, fast, slow, phases)
     for w, target, switch in zip(windows, targets, switches):
         # the law at the stage's step, but a first loading stage with an approach starts on the loose step
         starts = servo_ctx if approach and approach["stage"] == w["name"] else dict(servo_ctx or {}, dt=w["dt_s"])
@@ -357,7 +358,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                                approach=approach if approach and approach["stage"] == w["name"] else None))
         resume_stages.append(dict(name=Word(w["name"]), fixed=settle is None, dump=stage_ctx.get(w["name"]),
                                   chunks=settle["chunks"] if settle is not None else 0,
-                                  timestep=resume_timestep(env, scene, w, dt),
+                                  timestep=resume_timestep(env, w, phases),
                                   law=None if servo_ctx is None else
                                   Section(_servo_stage(env, dict(servo_ctx, dt=w["dt_s"]), target, resumed=True)),
                                   full=Section(sections[-1])))
@@ -371,7 +372,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                   n_types=1, skin=runplan.neighbor_skin(scene), dynamic=scene.insertion.method == "grow",
                   sections=[Section(s) for s in sections])
     walls_manifest = [wall_entry(m) for m in walls.platens]
-    manifest = deck_manifest(ENGINE, scene, dt, step, walls_manifest, names, stages_out, stage_dump_manifest,
+    manifest = deck_manifest(ENGINE, scene, dt, phases, step, walls_manifest, names, stages_out, stage_dump_manifest,
                              growth_end, particle_dumps=particle_dumps, not_written=skipped)
     servo_position = (Word(f"v_{servo_mesh.name}_{servo_mesh.axis_name}") if servo_mesh is not None else None)
     crush_files, manifest["breakage"] = breakage_files(env, scene, meshes, windows, settles, servo_position,

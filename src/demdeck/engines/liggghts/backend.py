@@ -102,7 +102,8 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
         cohesion=(None if c.cohesion_energy_density_j_m3 is None
                   else _pair_matrix(nt, c.cohesion_energy_density_j_m3)),
         characteristic_velocity=c.characteristic_velocity_m_s if c.model == "hooke" else None))
-    sections += frame_sections(env, scene, dt, tr)
+    phases = runplan.phase_timesteps(scene, dt)   # the deck's steps, one for every part that asks
+    sections += frame_sections(env, scene, dt, tr, phases)
     if walls.planes:
         planes = [dict(id=Word(f"plane_{p.name}"), axis=Word(p.axis_name), position=p.position_m)
                   for p in walls.planes]
@@ -179,11 +180,11 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
     resume_stages, settles = [], {}
     targets = [runplan.servo_force(scene, servo_mesh.area_m2, w["target_stress_pa"]) if servo_mesh else None
                for w in windows]
-    switches = stage_timestep_switches(env, scene, windows, dt)
+    switches = stage_timestep_switches(env, windows, phases)
     approach = None if servo_mesh is None else approach_context(
         env, scene, windows, targets, Word(f"f_{servo_id}[{1 + servo_mesh.axis}]"),
         *(f"fix_modify {servo_id} servo/vel_max {v!r}" for v in (runplan.approach_speed(servo), servo.vel_max_m_s)),
-        dt)
+        phases)
     for w, target, switch in zip(windows, targets, switches):
         settle = settle_context(w, force_column, target) if target is not None else None
         if settle is not None:
@@ -194,7 +195,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                                timestep=switch,
                                approach=approach if approach and approach["stage"] == w["name"] else None))
         resume_stages.append(dict(name=Word(w["name"]), fixed=settle is None, law=law,
-                                  timestep=resume_timestep(env, scene, w, dt),
+                                  timestep=resume_timestep(env, w, phases),
                                   chunks=settle["chunks"] if settle is not None else 0,
                                   dump=stage_ctx.get(w["name"]), full=Section(sections[-1])))
     stages_out = stage_manifest(windows, settles)
@@ -206,7 +207,7 @@ def compile(scene: Scene, meshes: list[WallMesh], scene_id: str) -> Deck:
                   > HARD_PARTICLES_ABOVE_PA, domain=[v for pair in zip(lo, hi) for v in pair],
                   boundary=[Word("p" if a in scene.domain.periodic else "m") for a in AXES],
                   n_types=nt, skin=runplan.neighbor_skin(scene), sections=[Section(s) for s in sections])
-    manifest = deck_manifest(ENGINE, scene, dt, step, walls_manifest, names, stages_out, stage_dump_manifest,
+    manifest = deck_manifest(ENGINE, scene, dt, phases, step, walls_manifest, names, stages_out, stage_dump_manifest,
                              growth_end)
     files = {DECK: text}
     servo_position = (Word(f"f_{servo_id}[{10 + servo_mesh.axis}]") if servo_mesh is not None
