@@ -109,3 +109,77 @@ def test_lab_scene_selects_the_calibrated_set_and_its_time_step(tmp_path):
     for path, value in materials.calibrated_values(NAME)[1].items():
         table, field = path.split(".")
         assert getattr(getattr(crush, table), field) == value
+
+
+CRUSH = "carbo_lightweight_crush"
+
+
+def test_a_scene_combines_sets_that_fit_different_values():
+    """A conductivity fit's contact (E, friction) and a crush fit's strength (sigma0, m, k, crushing) in one
+    scene: each set's values where the scene sets none, the list read back as written, and a scene id of
+    its own."""
+    both = scene_from_dict(_scene_data(calibration=[NAME, CRUSH]))
+    for name in (NAME, CRUSH):
+        for path, value in materials.calibrated_values(name)[1].items():
+            table, field = path.split(".")
+            assert getattr(getattr(both, table), field) == value
+    assert both.breakage.enabled and both.material.calibration == (NAME, CRUSH)
+    assert scene_from_dict(both.model_dump(mode="json")) == both
+    assert both.scene_id() != scene_from_dict(_scene_data(calibration=NAME)).scene_id()
+
+
+@pytest.mark.parametrize("given,message", [
+    ([NAME, NAME], "a list of 1 to 3 different ones"),
+    ([], "a list of 1 to 3 different ones"),
+    ([NAME, 3], "a list of 1 to 3 different ones"),
+    ([NAME, "carbohsp_40_70"], "'carbohsp_40_70' was fitted on material.proppant 'ceramic_bauxite'"),
+])
+def test_a_wrong_list_of_sets_is_one_sentence(given, message):
+    with pytest.raises(SceneError, match=message):
+        scene_from_dict(_scene_data(calibration=given))
+
+
+def test_two_sets_that_fit_the_same_value_are_refused(tmp_path, monkeypatch):
+    """Which of two fitted values would win is no choice to make silently: the scene names one set, or sets
+    the value itself."""
+    import json
+
+    c = materials.calibration(NAME)
+    for name in (NAME, "refit"):
+        (tmp_path / f"{name}.json").write_text(json.dumps(c if name == NAME else {
+            **c, "best": {**c["best"], "params": {k: 1.1 * v for k, v in c["best"]["params"].items()}}}))
+    monkeypatch.setattr(materials, "CALIBRATIONS_DIR", tmp_path)
+    materials.calibration.cache_clear()
+    try:
+        with pytest.raises(SceneError, match=f"'{NAME}' and 'refit' both set material.[a-z_]+; name one of them"):
+            scene_from_dict(_scene_data(calibration=[NAME, "refit"]))
+        own = {"friction": 0.4, "youngs_modulus_pa": 3e10}
+        assert {p.split(".")[1] for p in materials.calibrated_values(NAME)[1]} == set(own)
+        scene_from_dict(_scene_data(calibration=[NAME, "refit"], **own))   # the scene's own values: no choice
+    finally:
+        materials.calibration.cache_clear()
+
+
+def test_lab_run_takes_several_sets_and_says_which(tmp_path):
+    """`lab scene|run --calibration A --calibration B`: the scene lists both, lab.json keeps them and that the
+    grains crush (the crush fit's set crushes them), and the comparison's note names them."""
+    from conftest import run_cli
+    from demdeck.lab import compare
+
+    args = ["--product", "CARBO lightweight ceramic 30/50 (lightweight)", "--lateral-grains", "3",
+            "--calibration", NAME, "--calibration", CRUSH]
+    proc = run_cli("lab", "scene", "conductivity", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert tomllib.loads(proc.stdout)["material"]["calibration"] == [NAME, CRUSH]
+    out = tmp_path / "lab"
+    compare.write_lab_dir("conductivity", "CARBO lightweight ceramic 30/50 (lightweight)", out, replicates=1,
+                          lateral_grains=3, engine="liggghts", calibration=(NAME, CRUSH))
+    meta = compare.read_meta(out)
+    assert meta["calibration"] == [NAME, CRUSH] and meta["crushing"] is True
+    with pytest.raises(Exception, match="with calibration"):   # the folder of these sets is theirs
+        compare.write_lab_dir("conductivity", "CARBO lightweight ceramic 30/50 (lightweight)", out, replicates=1,
+                              lateral_grains=3, engine="liggghts", calibration=NAME)
+    note = compare.Comparison(compare.pd.DataFrame(), 1.0, 1.0, "conductivity", calibration=(NAME, CRUSH),
+                              crushing=True).meaning
+    assert f"calibrated sets {NAME}, {CRUSH}" in note and "The grains crush at every stress." in note
+    assert "sourced one" in compare.Comparison(compare.pd.DataFrame(), 1.0, 1.0, "crush").meaning

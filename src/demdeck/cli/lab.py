@@ -33,7 +33,7 @@ def cmd_scene(args) -> int:
     from demdeck.lab import compare
 
     sys.stdout.write(compare.protocol_text(args.test, compare.product(args.product), args.lateral_grains,
-                                           args.stresses, args.crushing, args.calibration))
+                                           args.stresses, args.crushing, _calibration(args)))
     return 0
 
 
@@ -45,7 +45,7 @@ def cmd_run(args) -> int:
     study_file = compare.write_lab_dir(args.test, args.product, args.out, replicates=args.replicates,
                                        lateral_grains=args.lateral_grains, engine=args.engine,
                                        crush_stresses_psi=args.stresses, crushing=args.crushing,
-                                       calibration=args.calibration, overrides=args.overrides)
+                                       calibration=_calibration(args), overrides=args.overrides)
     if args.precision is not None:
         study_to_precision(args, study_file, args.out / compare.STUDY_DIR, args.overrides, engine=args.engine,
                            grouped=False)
@@ -160,9 +160,15 @@ def _protocol_args(p) -> None:
                    help="crush only: a fresh pack at each of these closure stresses instead of the 1000 psi "
                         "staircase (e.g. the sheet's own, 7500,10000: every lab value, the K-value only bounded)")
     _crushing_arg(p)
-    p.add_argument("--calibration", default=None,
+    p.add_argument("--calibration", action="append", default=None, type=str,
                    help="a shipped calibrated set of the product's class (material.calibration, "
-                        "docs/materials.md)")
+                        "docs/materials.md); given again, another that fits other values (e.g. a conductivity "
+                        "fit's contact with a crush fit's strength)")
+
+
+def _calibration(args) -> tuple[str, ...] | None:
+    """--calibration as given, once or more (None: the protocol's sourced class)."""
+    return tuple(args.calibration) if args.calibration else None
 
 
 def _psi_list(text: str) -> list[float]:

@@ -74,14 +74,21 @@ class Comparison:
     test: str                           # "conductivity" or "crush" (lab.json)
     left_out: tuple[str, ...] = ()      # one sentence per case whose stages are no answer (stage_answers)
     overrides: tuple[str, ...] = ()     # `lab run --set`: the protocol's scene changed (lab.json)
+    calibration: tuple[str, ...] = ()   # `lab run --calibration`: the shipped calibrated set(s) (lab.json)
+    crushing: bool = False              # the conductivity test's grains crushed (lab.json)
 
     @property
     def meaning(self) -> str:
         """What the comparison means, said once under its table and figure (MEANING of its test), and what
-        the run changed of the protocol's scene, if anything."""
+        the run changed of the protocol's scene, if anything: its calibrated sets, crushing grains in the
+        conductivity test, `--set` settings."""
+        sets = (f" The material is the calibrated set{'s' if len(self.calibration) > 1 else ''} "
+                f"{', '.join(self.calibration)} (docs/materials.md), where the scene sets no value of its own."
+                if self.calibration else " The material is the proppant class's sourced one (docs/materials.md).")
+        crush = " The grains crush at every stress." if self.crushing and self.test == "conductivity" else ""
         changed = (f" The protocol's scene was run with {', '.join(self.overrides)} (`demdeck lab run --set`)."
                    if self.overrides else "")
-        return MEANING[self.test] + changed
+        return MEANING[self.test] + sets + crush + changed
 
     def concentration_text(self) -> str:
         if not math.isfinite(self.concentration_kg_m2):
@@ -125,9 +132,10 @@ def crush_stresses(info: dict) -> tuple[float, list[float]]:
 
 
 def protocol_text(test: str, info: dict, lateral_grains: int, crush_stresses_psi=None, crushing: bool = False,
-                  calibration: str | None = None) -> str:
+                  calibration: str | tuple[str, ...] | None = None) -> str:
     """What `demdeck lab scene` prints: the conductivity scene (`crushing`: its grains crush), or the crush study
-    (its grains always crush), as TOML; `calibration`: a shipped calibrated set (`material.calibration`). A
+    (its grains always crush), as TOML; `calibration`: a shipped calibrated set, or several that fit different
+    values (`material.calibration`). A
     crush study runs a fresh pack at each of `crush_stresses_psi` when given (e.g. only the sheet's own
     stresses: every lab value compared at a fraction of the cost, the K-value then only bounded), else the
     staircase."""
@@ -168,13 +176,14 @@ def check_crush_lateral(lateral_grains: int) -> None:
 
 
 def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_grains: int, engine: str,
-                  crush_stresses_psi=None, crushing: bool = False, calibration: str | None = None,
-                  overrides: list[str] = ()) -> Path:
+                  crush_stresses_psi=None, crushing: bool = False,
+                  calibration: str | tuple[str, ...] | None = None, overrides: list[str] = ()) -> Path:
     """Lay out (or, for the same test, product and settings, reuse) the lab directory; returns its study
     file. `overrides` (`lab run --set KEY=VALUE`) change the protocol's scene in every case: they are
     checked on the study before anything is written, and lab.json records them."""
     from demdeck.fsutil import write_bytes_atomic, write_json_atomic
     from demdeck.outdir import claim_dir
+    from demdeck.scene.materials import calibrated_values, calibration_list
 
     if test not in TESTS:
         raise DemError(f"the lab test must be one of {', '.join(TESTS)} (got {test!r})")
@@ -182,9 +191,14 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
         raise DemError(f"--replicates must be a whole number from 1 to 64 (got {replicates})")
     info = product(name)
     text = protocol_text(test, info, lateral_grains, crush_stresses_psi, crushing, calibration)
+    names = () if calibration is None else calibration_list(calibration)
+    # the grains crush in the crush test, with --crushing, or where a calibrated set was fitted crushing
+    crushes = crushing or test == "crush" or any(calibrated_values(n)[1].get("breakage.enabled") for n in names)
+    if names:   # as lab.json keeps it: one set by its name, several as a list
+        calibration = names[0] if len(names) == 1 else list(names)
     meta = {"test": test, "product": name, "family": info["family"], "grade": info["grade"],
             "role": info["role"], "replicates": replicates, "lateral_grains": lateral_grains, "engine": engine,
-            "crushing": crushing or test == "crush", "calibration": calibration, "overrides": list(overrides)}
+            "crushing": crushes, "calibration": calibration, "overrides": list(overrides)}
     if crush_stresses_psi is not None:
         meta["crush_stresses_psi"] = sorted({float(v) for v in crush_stresses_psi})
     out = Path(out)
@@ -201,7 +215,7 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
                        f"{meta['overrides'] or 'the protocol settings'}")
     if old is not None and bool(old.get("crushing", test == "crush")) != meta["crushing"]:
         raise DemError(f"--out {out} holds the {test} test of {name} {'with' if old.get('crushing') else 'without'} "
-                       f"crushing; choose a new folder for the run {'with' if crushing else 'without'} it")
+                       f"crushing; choose a new folder for the run {'with' if crushes else 'without'} it")
     if test == "conductivity":
         study = (f"# demdeck lab run conductivity --product '{name}': the ISO 13503-5 scene at {replicates} "
                  f"replicate seed(s)\nname = \"lab_conductivity\"\nbase = \"{SCENE_TOML}\"\n"
@@ -278,7 +292,12 @@ def compare(lab_dir: str | Path) -> Comparison:
     target = CONDUCTIVITY_CONCENTRATION_KG_M2 if meta["test"] == "conductivity" else CRUSH_CONCENTRATION_KG_M2
     return Comparison(df, float(conc.mean()) if len(conc) else math.nan, target, meta["test"],
                       tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()),
-                      tuple(meta.get("overrides", ())))
+                      tuple(meta.get("overrides", ())), _names(meta.get("calibration")), bool(meta.get("crushing")))
+
+
+def _names(calibration: str | list[str] | None) -> tuple[str, ...]:
+    """lab.json's `calibration` as a tuple of set names (none: the sourced class)."""
+    return () if calibration is None else (calibration,) if isinstance(calibration, str) else tuple(calibration)
 
 
 #: why a stage is no answer for the lab, beside the servo's and the creep's (stage_answers)

@@ -32,7 +32,7 @@ import tomllib
 from dataclasses import dataclass
 
 from demdeck.errors import SceneError
-from demdeck.scene.materials import PROPPANT_NAMES, PROPPANTS, calibration_names
+from demdeck.scene.materials import PROPPANT_NAMES, PROPPANTS, calibration_list
 from demdeck.scene.model import DEFAULT_AREAL_CONCENTRATION_KG_M2, LB_FT2_KG_M2, Scene
 
 __all__ = ["Protocol", "CONDUCTIVITY_CONCENTRATION_KG_M2", "CRUSH_CONCENTRATION_KG_M2", "CRUSH_STEP_PSI",
@@ -136,16 +136,32 @@ CRUSH_MAX_ROUNDS = 40
 RAYLEIGH_FRACTION = 0.2
 
 
+def _check_calibration(calibration) -> None:
+    """SceneError (one sentence) unless `calibration` is None, a shipped set's name or a list of them."""
+    if calibration is not None:
+        try:
+            calibration_list(calibration)
+        except ValueError as e:
+            raise SceneError(str(e).replace("material.calibration", "calibration", 1)) from None
+
+
+def _toml_names(calibration: str | tuple[str, ...]) -> str:
+    """`material.calibration` in TOML: one name as a string, several as an array."""
+    names = calibration_list(calibration)
+    return f'"{names[0]}"' if len(names) == 1 else "[" + ", ".join(f'"{n}"' for n in names) + "]"
+
+
 def _scene_toml(*, name: str, description: str, proppant: str, grade: str, cell: dict, stages: list[str],
                 seed: int, breakage: bool, platen: str, platen_note: str, prefix: str = "",
-                rayleigh_fraction: float = RAYLEIGH_FRACTION, calibration: str | None = None) -> str:
+                rayleigh_fraction: float = RAYLEIGH_FRACTION, calibration: str | tuple[str, ...] | None = None) -> str:
     """The scene as TOML; `prefix` nests every table (a study's inline [scene])."""
     half, h, m = cell["side"] / 2, cell["height"], cell["margin"]
     p = f"{prefix}." if prefix else ""
     head = f"[{prefix}]\n" if prefix else ""
     lines = [head + f'name = "{name}"', f'description = "{description}"', "",
              f"[{p}material]", f'proppant = "{proppant}"',
-             *([f'calibration = "{calibration}"   # a shipped calibrated set (docs/materials.md)'] if calibration else []),
+             *([f'calibration = {_toml_names(calibration)}   # shipped calibrated set(s) (docs/materials.md)']
+               if calibration else []),
              "",
              f"[{p}particles]",
              f'grade = "{grade}"   # ISO 13503-2 sieves, equal mass per in-size sieve (an assumption); replace',
@@ -203,21 +219,21 @@ def _validated(text: str, table: str | None = None) -> Scene:
 
 
 def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: int = 8,
-                       seed: int = 32452867, crushing: bool = False, calibration: str | None = None) -> Protocol:
+                       seed: int = 32452867, crushing: bool = False,
+                       calibration: str | tuple[str, ...] | None = None) -> Protocol:
     """ISO 13503-5 conductivity of `proppant` (a scene proppant class, scene/materials.py) in `grade` ("40/70"): 2 lb/ft^2 in a periodic
     volume `lateral_grains` Sauter diameters across, loaded up the staircase `stresses_psi` (rising, psi).
     The default 8 across holds 490-1710 grains from ceramic 16/30 to silica sand 40/70 (the shipped proppant
     scene holds about 1150); 3 across, about 240 grains of 40/70 sand, is a test's size. `crushing`: grains
     crush at every stage ([breakage] with its defaults: Apollonian fragments, the fines kept as grains that
     fill the pores, Kozeny-Carman on the Sauter diameter of every grain, fines included; docs/breakage.md).
-    `calibration`: a shipped calibrated set of the proppant (`material.calibration`, docs/materials.md), whose
-    values the time step then follows. SceneError (one sentence) for a bad argument."""
+    `calibration`: a shipped calibrated set of the proppant, or several that fit different values
+    (`material.calibration`, docs/materials.md), whose values the time step then follows. SceneError (one
+    sentence) for a bad argument."""
     stresses, (upper, lower) = _check_inputs(proppant, grade, stresses_psi, lateral_grains, seed)
     if not isinstance(crushing, bool):
         raise SceneError(f"crushing must be true or false (got {crushing!r})")
-    if calibration is not None and calibration not in calibration_names():
-        raise SceneError(f"calibration must be one of {', '.join(calibration_names()) or '(none shipped)'} "
-                         f"(got {calibration!r})")
+    _check_calibration(calibration)
     cell = _cell(grade, proppant, CONDUCTIVITY_CONCENTRATION_KG_M2, lateral_grains)
 
     def body(fraction: float) -> str:
@@ -258,7 +274,8 @@ def crush_scene(proppant: str, grade: str, stress_psi: float, lateral_grains: in
 
 
 def crush_study(proppant: str, grade: str, top_psi: float = 14000.0, start_psi: float = CRUSH_STEP_PSI,
-                lateral_grains: int = 8, seed: int = 32452867, also_psi=(), calibration: str | None = None) -> Protocol:
+                lateral_grains: int = 8, seed: int = 32452867, also_psi=(),
+                calibration: str | tuple[str, ...] | None = None) -> Protocol:
     """The ISO 13503-2 crush test as a study: one case per stress (a fresh sample each, as the standard
     loads one) from `start_psi` to `top_psi` in 1000 psi steps (`demdeck sweep`), and at the stresses
     `also_psi` (a data sheet's own, e.g. 7500 psi). The K-value follows from the cases' fines
@@ -269,8 +286,9 @@ def crush_study(proppant: str, grade: str, top_psi: float = 14000.0, start_psi: 
 
 
 def _crush(proppant: str, grade: str, stresses: list[float], lateral_grains: int, seed: int, study: bool,
-           calibration: str | None = None) -> Protocol:
+           calibration: str | tuple[str, ...] | None = None) -> Protocol:
     stresses, (upper, lower) = _check_inputs(proppant, grade, stresses, lateral_grains, seed)
+    _check_calibration(calibration)
     cell = _cell(grade, proppant, CRUSH_CONCENTRATION_KG_M2, lateral_grains)
     prefix = "scene" if study else ""
     name = f"crush_{_tag(proppant)}_{upper}_{lower}"

@@ -14,9 +14,10 @@ Two sets of proppant constants (docs/materials.md):
 `ceramic` is an alias of `ceramic_intermediate` (the one ceramic demdeck had, at 3270 kg/m^3): scenes
 written before the classes existed keep their class.
 
-Calibrated sets (`material.calibration = "NAME"`): the calibration.json of a `demdeck lab calibrate` run,
-shipped in scene/calibrations/NAME.json with its provenance (product, lab rows used, objective, date,
-demdeck version); its fitted values fill the scene's fields that the scene leaves unset (`calibrated_values`).
+Calibrated sets (`material.calibration = "NAME"`, or a list of sets that fit different values): the
+calibration.json of a `demdeck lab calibrate` run, shipped in scene/calibrations/NAME.json with its provenance
+(product, lab rows used, objective, date, demdeck version); its fitted values fill the scene's fields that the
+scene leaves unset (`calibrated_values`).
 """
 
 from __future__ import annotations
@@ -310,6 +311,24 @@ def calibration(name: str) -> dict:
         raise ValueError(f"material.calibration {name!r} is a fit stopped before its budget was spent "
                          f"(calibration.json `complete` false): run it to its end before shipping it")
     return c
+
+
+#: the most calibrated sets one scene combines (each fits its own values: a contact, a strength, a coat)
+MAX_CALIBRATIONS = 3
+
+
+def calibration_list(given) -> tuple[str, ...]:
+    """`material.calibration` as the names it holds: one name, or a list of one to MAX_CALIBRATIONS different
+    ones; ValueError naming the field otherwise (each name is checked by `calibration`)."""
+    names = (given,) if isinstance(given, str) else tuple(given) if isinstance(given, (list, tuple)) else None
+    if (names is None or not 1 <= len(names) <= MAX_CALIBRATIONS or not all(isinstance(n, str) for n in names)
+            or len(set(names)) != len(names)):
+        raise ValueError(f"material.calibration must be the name of a shipped calibration or a list of 1 to "
+                         f"{MAX_CALIBRATIONS} different ones (got {given!r})")
+    for n in names:
+        calibration(n)
+    return names
+
 
 
 def calibrated_values(name: str) -> tuple[str, dict[str, float | bool]]:

@@ -125,10 +125,11 @@ class MaterialSpec(Model):
     #: the strain's origin, taken during the inertial approach (docs/tradeoff.md "Density scaling": +19 %
     #: strain at 2000 psi at 2). Not in the scene id while 1.
     density_scaling: Annotated[float, _bounded(1.0, 1e6, ""), Field(exclude_if=lambda v: v == 1.0)] = 1.0
-    #: a shipped calibrated set (scene/materials.py calibration_names, docs/materials.md "Calibrated sets"):
-    #: its fitted values (e.g. friction, breakage.characteristic_strength_pa) are the scene's wherever the scene
+    #: a shipped calibrated set (scene/materials.py calibration_names, docs/materials.md "Calibrated sets"), or
+    #: a list of sets that fit different values (a conductivity fit's contact and a crush fit's strength): their
+    #: fitted values (e.g. friction, breakage.characteristic_strength_pa) are the scene's wherever the scene
     #: gives none (Scene._calibrated). Not in the scene id while absent.
-    calibration: Annotated[str | None, Field(exclude_if=lambda v: v is None)] = None
+    calibration: Annotated[str | tuple[str, ...] | None, Field(exclude_if=lambda v: v is None)] = None
 
 
 class SieveSpec(Model):
@@ -617,25 +618,34 @@ class Scene(Model):
     @model_validator(mode="before")
     @classmethod
     def _calibrated(cls, data):
-        """material.calibration: its values fill the fields the scene leaves unset; it must be the calibration
-        of the scene's proppant class."""
+        """material.calibration: the values of its set (or sets) fill the fields the scene leaves unset; each
+        must be a calibration of the scene's proppant class, and no two may fit the same value."""
         material = data.get("material") if isinstance(data, dict) else None
-        name = material.get("calibration") if isinstance(material, dict) else None
-        if name is None:
+        given = material.get("calibration") if isinstance(material, dict) else None
+        if given is None:
             return data
-        from demdeck.scene.materials import calibrated_values
+        from demdeck.scene.materials import calibrated_values, calibration_list
 
-        if not isinstance(name, str):
-            raise ValueError(f"material.calibration must be the name of a shipped calibration (got {name!r})")
-        proppant, values = calibrated_values(name)
-        if material.get("proppant") != proppant:
-            raise ValueError(f"material.calibration {name!r} was fitted on material.proppant {proppant!r}; "
-                             f"the scene's is {material.get('proppant')!r}")
+        fitted: dict[str, tuple[str, float | bool]] = {}   # scene path -> (the set that fits it, its value)
+        for name in calibration_list(given):
+            proppant, values = calibrated_values(name)
+            if material.get("proppant") != proppant:
+                raise ValueError(f"material.calibration {name!r} was fitted on material.proppant {proppant!r}; "
+                                 f"the scene's is {material.get('proppant')!r}")
+            for path, value in values.items():
+                table, field = path.split(".")
+                if isinstance(data.get(table), dict) and field in data[table]:
+                    continue   # the scene's own value: no set's
+                other = fitted.get(path)
+                if other is not None and other[1] != value:
+                    raise ValueError(f"material.calibration {other[0]!r} and {name!r} both set {path}; "
+                                     f"name one of them (or set {path} in the scene)")
+                fitted[path] = (name, value)
         data = {**data}
-        for path, value in values.items():
+        for path, (_, value) in fitted.items():
             table, field = path.split(".")
             sub = data.get(table, {})
-            if isinstance(sub, dict) and field not in sub:
+            if isinstance(sub, dict):
                 data[table] = {**sub, field: value}
         return data
 
