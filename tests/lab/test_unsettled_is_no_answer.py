@@ -80,6 +80,10 @@ def test_a_drifting_replicate_is_left_out_of_the_comparison(tmp_path, monkeypatc
 
 def test_an_unsettled_candidate_scores_like_a_failed_one(tmp_path, monkeypatch):
     out = tmp_path / "cal"
+    # the staircase's first two stresses only (2000 and 4000 psi, two rows): the rule is the same on four
+    # stages, at half the cost of the suite's slowest test
+    from demdeck.lab import compare as lab_compare
+    monkeypatch.setattr(lab_compare, "MAX_CONDUCTIVITY_PSI", 4000.0)
 
     def run_generation(study, study_dir):
         run_cli("sweep", study, "--out", study_dir, "--no-progress", check=True)
