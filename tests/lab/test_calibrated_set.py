@@ -183,3 +183,19 @@ def test_lab_run_takes_several_sets_and_says_which(tmp_path):
                               crushing=True).meaning
     assert f"calibrated sets {NAME}, {CRUSH}" in note and "The grains crush at every stress." in note
     assert "sourced one" in compare.Comparison(compare.pd.DataFrame(), 1.0, 1.0, "crush").meaning
+
+
+def test_a_set_used_on_a_cell_of_another_width_is_said_so():
+    """A fitted value is an effective one of the cell it was fitted in: `lab scene|run` warn where the run's
+    width is another (one sentence per set, naming both widths), and say nothing at the fit's own."""
+    from conftest import run_cli
+    from demdeck.lab.compare import calibration_size_warnings
+
+    fitted = materials.calibration(NAME)["lateral_grains"]
+    other = fitted + 1
+    (w,) = calibration_size_warnings(NAME, other)
+    assert f"{NAME} was fitted on a cell {fitted} Sauter diameters across and this run's is {other}" in w
+    assert calibration_size_warnings(NAME, fitted) == [] and calibration_size_warnings(None, other) == []
+    proc = run_cli("lab", "scene", "conductivity", "--product", "CARBO lightweight ceramic 30/50 (lightweight)",
+                   "--lateral-grains", str(other), "--calibration", NAME)
+    assert proc.returncode == 0 and proc.stderr.count("demdeck: warning: the calibrated set") == 1, proc.stderr

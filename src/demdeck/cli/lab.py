@@ -29,9 +29,17 @@ def _add_data(lab_sub) -> None:
     p.set_defaults(func=cmd_data)
 
 
+def _warn_calibration_size(args) -> None:
+    from demdeck.lab import compare
+
+    for w in compare.calibration_size_warnings(_calibration(args), args.lateral_grains):
+        print(f"demdeck: warning: {w}", file=sys.stderr)
+
+
 def cmd_scene(args) -> int:
     from demdeck.lab import compare
 
+    _warn_calibration_size(args)
     sys.stdout.write(compare.protocol_text(args.test, compare.product(args.product), args.lateral_grains,
                                            args.stresses, args.crushing, _calibration(args)))
     return 0
@@ -46,6 +54,7 @@ def cmd_run(args) -> int:
                                        lateral_grains=args.lateral_grains, engine=args.engine,
                                        crush_stresses_psi=args.stresses, crushing=args.crushing,
                                        calibration=_calibration(args), overrides=args.overrides)
+    _warn_calibration_size(args)
     if args.precision is not None:
         study_to_precision(args, study_file, args.out / compare.STUDY_DIR, args.overrides, engine=args.engine,
                            grouped=False)

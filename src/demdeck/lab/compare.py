@@ -166,6 +166,24 @@ def protocol_text(test: str, info: dict, lateral_grains: int, crush_stresses_psi
                                  also_psi=own, calibration=calibration).toml
 
 
+def calibration_size_warnings(calibration: str | tuple[str, ...] | None, lateral_grains: int) -> list[str]:
+    """One sentence per calibrated set fitted on a cell of another width than `lateral_grains`: a fitted value
+    is an effective one of the cell it was fitted in (at 4 Sauter diameters across a conductivity pack has no
+    core box, and conductivity takes the whole cell's porosity, the platens' looser layers included; at 8 it
+    takes the core's)."""
+    from demdeck.scene.materials import calibration as shipped, calibration_list
+
+    out = []
+    for name in () if calibration is None else calibration_list(calibration):
+        fitted = shipped(name).get("lateral_grains")
+        if fitted is not None and fitted != lateral_grains:
+            out.append(f"the calibrated set {name} was fitted on a cell {fitted} Sauter diameters across and this "
+                       f"run's is {lateral_grains}: its values are effective ones of that cell (the bauxite set "
+                       f"fitted at 4 gave 0.91 of CARBOHSP 30/50's conductivity at 2000 psi at 4 across and 0.73 "
+                       f"at 8; docs/lab.md \"The cell's width\"), so hold it against the lab at {fitted} across")
+    return out
+
+
 def check_crush_lateral(lateral_grains: int) -> None:
     """One sentence for a crush cell narrower than CRUSH_MIN_LATERAL_GRAINS."""
     if isinstance(lateral_grains, int) and not isinstance(lateral_grains, bool) and \
