@@ -577,13 +577,14 @@ def particle_table(folder: str | os.PathLike, *, dt_s: float | None = None,
             solid = float((4 / 3 * np.pi * r ** 3).sum())
             bbox = float(np.prod((xyz + r[:, None]).max(axis=0) - (xyz - r[:, None]).min(axis=0)))
             coord = _coordination(xyz, r)
-        rows.append(dict(step=step, time_s=float(_times(np.array([step]), schedule)[0]) if schedule else float("nan"),
-                         particles=len(d),
+        rows.append(dict(step=step, particles=len(d),
                          kinetic_energy_j=ke, kinetic_energy_source=src, solid_volume_m3=solid,
                          bbox_volume_m3=bbox,
                          packing_fraction_bbox=solid / bbox if bbox and bbox > 0 else float("nan"),
                          mean_coordination=coord))
-    return pd.DataFrame(rows, columns=list(PARTICLE_SCHEMA)).astype({"step": np.int64, "particles": np.int64})
+    df = pd.DataFrame(rows, columns=list(PARTICLE_SCHEMA)).astype({"step": np.int64, "particles": np.int64})
+    df["time_s"] = _times(df["step"].to_numpy(), schedule) if schedule else np.nan   # the dumps' steps at once
+    return df
 
 
 def particle_series(folder: Path, pattern: str | None = None) -> list[tuple[int, Path]]:
