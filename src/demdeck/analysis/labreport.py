@@ -78,6 +78,7 @@ def _figure(part: pd.DataFrame, label: str, log: bool, title: str, path: Path) -
         ax.yaxis.set_minor_locator(LogLocator(subs="auto"))
         ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    ax.margins(x=0.06, y=0.1)   # the highest and lowest points whole, not cut by the frame
     ax.set_xlabel("closure stress, psi")
     ax.set_ylabel(label)
     ax.set_title(title, fontsize=10)
