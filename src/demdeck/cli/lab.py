@@ -39,9 +39,10 @@ def _warn_calibration_size(args) -> None:
 def cmd_scene(args) -> int:
     from demdeck.lab import compare
 
+    text = compare.protocol_text(args.test, compare.product(args.product), args.lateral_grains, args.stresses,
+                                 args.crushing, _calibration(args))   # checks the sets' names first
     _warn_calibration_size(args)
-    sys.stdout.write(compare.protocol_text(args.test, compare.product(args.product), args.lateral_grains,
-                                           args.stresses, args.crushing, _calibration(args)))
+    sys.stdout.write(text)
     return 0
 
 
