@@ -178,9 +178,9 @@ def calibration_size_warnings(calibration: str | tuple[str, ...] | None, lateral
         fitted = shipped(name).get("lateral_grains")
         if fitted is not None and fitted != lateral_grains:
             out.append(f"the calibrated set {name} was fitted on a cell {fitted} Sauter diameters across and this "
-                       f"run's is {lateral_grains}: its values are effective ones of that cell (the bauxite set "
-                       f"fitted at 4 gave 0.91 of CARBOHSP 30/50's conductivity at 2000 psi at 4 across and 0.73 "
-                       f"at 8; docs/lab.md \"The cell's width\"), so hold it against the lab at {fitted} across")
+                       f"run's is {lateral_grains}: its values are effective ones of that cell, and how much they "
+                       f"move with the width is measured in docs/lab.md \"The cell's width\"; hold it against "
+                       f"the lab at {fitted} across")
     return out
 
 

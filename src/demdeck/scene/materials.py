@@ -330,7 +330,6 @@ def calibration_list(given) -> tuple[str, ...]:
     return names
 
 
-
 def calibrated_values(name: str) -> tuple[str, dict[str, float | bool]]:
     """(the proppant class the calibration was fitted on, the scene values it sets by dotted path): each
     fitted parameter at its path, and breakage.enabled where the fit ran with the grains crushing."""
