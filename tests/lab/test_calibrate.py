@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import pandas as pd
 import pytest
 
 from conftest import requires_liggghts, run_cli
@@ -78,12 +79,13 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
     out = tmp_path / "cal"
     # two parameters named out of PARAMETERS' order: each candidate still finds its own case (a fit once scored
     # every candidate FAILED_OBJECTIVE, its key tuple in the other order)
+    # every candidate at two insertion seeds, scored on their mean
     proc = run_cli("lab", "calibrate", "--product", CAL, "--params", "youngs_modulus_pa,friction", "--budget", "2",
-                   "--lateral-grains", "2", "--out", out, "--no-progress")
+                   "--lateral-grains", "2", "--replicates", "2", "--out", out, "--no-progress")
     assert proc.returncode == 0, proc.stderr
     result = json.loads((out / "calibration.json").read_text())
     evals = [e for g in result["history"] for e in g["evaluations"]]
-    assert len(evals) == 2 and result["best"] in evals
+    assert len(evals) == 2 and result["best"] in evals and result["replicates"] == 2
     assert {r["role"] for r in result["rows_used"]} == {"calibration"}
     assert all(0.1 <= e["params"]["friction"] <= 1.0 for e in evals)
     # a candidate scores unless a stage did not settle (on this 2-grain-wide cell, friction near 1 can leave
@@ -93,7 +95,18 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
     assert all(e["floored_stresses_psi"] == [] for e in evals)          # a conductivity is never floored
     assert result["complete"] is True and result["budget"] == 2
     assert (out / "calibration.png").stat().st_size > 5_000
-    assert len(list((out / "study" / "cases").iterdir())) == 2                  # one sweep case per evaluation
+    cases = sorted((out / "study" / "cases").iterdir())
+    assert len(cases) == 4                                              # a sweep case per evaluation and seed
+    params = {c["case_id"]: c["params"] for c in json.loads((out / "study" / "study.json").read_text())["cases"]}
+    packs = [(params[c.name], pd.read_csv(c / "response.csv")) for c in cases]
+    assert {p["replicate"] for p, _ in packs} == {0, 1}
+    for e in evals:     # an answered candidate's value at a stress is the mean of its two seeds' packs
+        mine = [r for p, r in packs if math.isclose(p["material.friction"], e["params"]["friction"])]
+        assert len(mine) == 2
+        for v in (v for v in e["values"] if v["demdeck"] is not None):
+            at = [float(r.loc[r["closure_stress_psi"] == v["closure_stress_psi"], "conductivity_md_ft"].iloc[0])
+                  for r in mine]
+            assert v["demdeck"] == pytest.approx(sum(at) / 2) and at[0] != at[1]
     proc = run_cli("lab", "calibrate", "--product", "CARBOBOND RCS 30/50", "--params", "friction", "--out",
                    tmp_path / "v")
     assert proc.returncode != 0 and "validation" in proc.stderr
@@ -181,6 +194,19 @@ def test_a_crush_case_too_weak_already_scores_on_its_fines_so_far_and_is_never_t
         {"cases": [{"case_id": "c1-liggghts", "scene_id": "c1", "engine": "liggghts", "params": params}]}))
     got = calibrate._case_values(tmp_path / "study", "fines_fraction", ["breakage.weibull_modulus"])[(3.0,)]
     assert got.values == {} and got.bounds == {7500.0: so_far}
+    # at two seeds a candidate's bound is their mean, and there is none while one seed has neither an answer
+    # nor fines so far
+    key = ["breakage.weibull_modulus"]
+    assert calibrate._case_values(tmp_path / "study", "fines_fraction", key, replicates=2) == {}   # one seed run
+    (tmp_path / "study" / "cases" / "c2-liggghts").mkdir()
+    (tmp_path / "study" / "study.json").write_text(json.dumps({"cases": [
+        {"case_id": f"c{k}-liggghts", "scene_id": f"c{k}", "engine": "liggghts", "params": params | {"replicate": k - 1}}
+        for k in (1, 2)]}))
+    assert calibrate._case_values(tmp_path / "study", "fines_fraction", key, replicates=2) == {}
+    (tmp_path / "study" / "cases" / "c2-liggghts" / "breakage.csv").write_text(
+        recorded.replace("load_8000psi,", f"{calibrate.CRUSH_STAGE},"))
+    two = calibrate._case_values(tmp_path / "study", "fines_fraction", key, replicates=2)[(3.0,)]
+    assert two.bounds == {7500.0: pytest.approx(so_far)}
     assert got.too_weak({7500.0: 0.02, 10000.0: 0.044}) == {7500.0: so_far}
     assert got.too_weak({7500.0: 0.5}) == {}                       # below the lab's: no side is known
     rows = calibrate.fit_rows([CAL], "crush")

@@ -116,7 +116,8 @@ def cmd_calibrate(args) -> int:
     names = calibrate.parse_params(args.params)
     result = calibrate.calibrate(args.product, args.test, names, args.out, lambda study, out: _evaluate(args, study, out),
                                  budget=args.budget, lateral_grains=args.lateral_grains, engine=args.engine,
-                                 crushing=args.crushing, seed=args.seed, log=lambda m: print(m, file=sys.stderr))
+                                 crushing=args.crushing, seed=args.seed, replicates=args.replicates,
+                                 log=lambda m: print(m, file=sys.stderr))
     best = result["best"]
     print("best: " + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items())
           + f" (objective {best['objective']:.4g}); {args.out}/{calibrate.CALIBRATION_JSON}, {args.out}/{calibrate.FIGURE}")
@@ -156,6 +157,9 @@ def _add_calibrate(lab_sub) -> None:
                    help="the periodic cell's side in Sauter diameters (default 4: a fit runs many packs)")
     p.add_argument("--engine", default=engines.DEFAULT)
     p.add_argument("--seed", type=int, default=1, help="CMA-ES's random seed")
+    p.add_argument("--replicates", type=int, default=1,
+                   help="insertion seeds per candidate, scored on their mean (default 1; one seed's noise, 1-6 %% "
+                        "of conductivity at 4 across, is of the size of neighbouring candidates' differences)")
     _crushing_arg(p)
     add_executor_args(p)
     p.set_defaults(func=cmd_calibrate)

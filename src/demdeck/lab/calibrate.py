@@ -213,8 +213,11 @@ class CaseValues:
 NO_VALUES = CaseValues({}, [], {})
 
 
-def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple, CaseValues]:
-    """Each case's CaseValues, keyed by its values of the scene paths `keys`, in that order."""
+def _case_values(study_dir: Path, quantity: str, keys: list[str], replicates: int = 1) -> dict[tuple, CaseValues]:
+    """Each candidate's CaseValues, keyed by its values of the scene paths `keys`, in that order: at each
+    stress the mean over its `replicates` insertion seeds, and a value only where every one of them answered
+    (a replicate that failed or is no answer leaves the stress unscored; its stages are the candidate's
+    `unanswered`)."""
     from demdeck.lab.compare import stage_answers
     from demdeck.products.response import fines_resolution
     from demdeck.sweep.state import CASES_DIR
@@ -223,45 +226,61 @@ def _case_values(study_dir: Path, quantity: str, keys: list[str]) -> dict[tuple,
     out: dict[tuple, CaseValues] = {}
     for key, g in (resp.groupby(keys) if len(resp) else ()):
         key = key if isinstance(key, tuple) else (key,)
-        ok = g[g["answer"]]
-        stresses = [float(s) for s in ok["closure_stress_psi"]]
-        resolution = {} if quantity != QUANTITY["crush"] else {
-            s: r for s, cid in zip(stresses, ok["case_id"])
-            if (r := fines_resolution(Path(study_dir) / CASES_DIR / str(cid))) > 0}
+        values, resolution = {}, {}
+        for s, at in g[g["answer"]].groupby("closure_stress_psi"):
+            if at["case_id"].nunique() < replicates:
+                continue
+            values[float(s)] = float(at[quantity].astype(float).mean())
+            if quantity == QUANTITY["crush"]:
+                r = [fines_resolution(Path(study_dir) / CASES_DIR / str(cid)) for cid in at["case_id"]]
+                if min(r) > 0:
+                    resolution[float(s)] = sum(r) / len(r)
         out[tuple(round(float(k), 12) for k in key)] = CaseValues(
-            dict(zip(stresses, map(float, ok[quantity]))),
-            [s for cid in dict.fromkeys(g["case_id"]) for s in left_out.get(str(cid), ([], ""))[0]], resolution)
+            values, [s for cid in dict.fromkeys(g["case_id"]) for s in left_out.get(str(cid), ([], ""))[0]], resolution)
     if quantity == QUANTITY["crush"]:
-        _add_bounds(out, Path(study_dir), keys)
+        done = resp[resp["answer"] & (resp["stage"] == CRUSH_STAGE)] if len(resp) else None
+        answered = {} if done is None else dict(zip(done["case_id"].astype(str), done[quantity].astype(float)))
+        _add_bounds(out, Path(study_dir), keys, answered, replicates)
     return out
 
 
-def _add_bounds(out: dict[tuple, CaseValues], study_dir: Path, keys: list[str]) -> None:
-    """Into `out`, each crush case's fines so far where its stress has no answer (a case that failed, e.g.
-    by its --timeout, or whose stage is no answer): the cases of the study last run (study.json), keyed by
-    their values of `keys` as _case_values keys them."""
+def _add_bounds(out: dict[tuple, CaseValues], study_dir: Path, keys: list[str], answered: dict[str, float],
+                replicates: int) -> None:
+    """Into `out`, each crush candidate's lower bound on its fines where a stress has no value: the mean over
+    its `replicates` cases at that stress (those of the study last run, study.json) of each one's answer
+    (`answered`: {case id: fines}) or, for a case with none (failed, e.g. by its --timeout, or no answer),
+    its fines so far; keyed by the cases' values of `keys` as _case_values keys them. None where a case has
+    neither."""
     from demdeck.products.response import fines_so_far
     from demdeck.sweep.state import CASES_DIR, read_study_dir
 
+    lower: dict[tuple, dict[float, list[float | None]]] = {}
     for case in read_study_dir(study_dir)["cases"]:
-        params = case.get("params", {})
+        params, cid = case.get("params", {}), str(case["case_id"])
         try:
             key = tuple(round(float(params[k]), 12) for k in keys)
             stress = float(params[CRUSH_STRESS_KEY])
         except (KeyError, TypeError, ValueError):
             continue   # not a crush candidate's case
-        so_far = fines_so_far(Path(study_dir) / CASES_DIR / str(case["case_id"])).get(CRUSH_STAGE)
+        if stress in out.get(key, NO_VALUES).values:
+            continue
+        value = answered[cid] if cid in answered else fines_so_far(Path(study_dir) / CASES_DIR / cid).get(CRUSH_STAGE)
+        lower.setdefault(key, {}).setdefault(stress, []).append(value)
+    for key, per in lower.items():
         have = out.get(key, NO_VALUES)
-        if so_far is not None and stress not in have.values:
-            out[key] = CaseValues(have.values, have.unanswered, have.resolution, {**have.bounds, stress: so_far})
+        bounds = {s: sum(v) / len(v) for s, v in per.items() if len(v) >= replicates and None not in v}
+        if bounds:
+            out[key] = CaseValues(have.values, have.unanswered, have.resolution, {**have.bounds, **bounds})
 
 
 def calibrate(products: list[str], test: str, names: list[str], out: Path, run_generation, *, budget: int,
-              lateral_grains: int, engine: str, crushing: bool = False, seed: int = 1, log=print) -> dict:
+              lateral_grains: int, engine: str, crushing: bool = False, seed: int = 1, replicates: int = 1,
+              log=print) -> dict:
     """Fit `names` to the calibration rows of `products` (one proppant class) in `test` ("conductivity" or
     "crush"); `run_generation(study_file, study_dir)` runs a study (cli: run_study with the sweep options).
     `crushing`: the conductivity scene's grains crush (lab.protocols.conductivity_scene), which a breakage
-    parameter needs (the crush test's grains always crush). Returns what calibration.json holds."""
+    parameter needs (the crush test's grains always crush). `replicates`: insertion seeds per candidate (and
+    crush stress), its value the mean over them (_case_values). Returns what calibration.json holds."""
     from datetime import datetime, timezone
 
     import cma
@@ -269,7 +288,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     from demdeck import __version__
 
     from demdeck.fsutil import write_bytes_atomic, write_json_atomic
-    from demdeck.lab.compare import SCENE_TOML, STUDY_DIR, check_crush_lateral, product as lab_product
+    from demdeck.lab.compare import SCENE_TOML, STUDY_DIR, check_crush_lateral, check_replicates, product as lab_product
     from demdeck.outdir import claim_dir
 
     if test not in QUANTITY:
@@ -282,6 +301,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
         raise DemError(f"--budget must be a whole number of evaluations from 2 to 1000 (got {budget})")
     if test == "crush":
         check_crush_lateral(lateral_grains)
+    check_replicates(replicates)
     inert = [n for n in names if not PARAMETERS[n].path.startswith("breakage.")] if test == "crush" else \
         [n for n in names if PARAMETERS[n].path.startswith("breakage.") and not crushing]
     if inert:
@@ -312,7 +332,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
               "parameters": {n: {"path": PARAMETERS[n].path, "range": [PARAMETERS[n].lo, PARAMETERS[n].hi],
                                  "log": PARAMETERS[n].log, "why": PARAMETERS[n].why} for n in names},
               "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
-              "budget": budget, "popsize": popsize, "seed": seed, "lateral_grains": lateral_grains,
+              "budget": budget, "popsize": popsize, "seed": seed, "replicates": replicates,
+              "lateral_grains": lateral_grains,
               "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__}
     lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
            for name, g in rows[rows["quantity"] == quantity].groupby("product")}   # {product: {stress: value}}
@@ -324,10 +345,10 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
         for info, folder, text in zip(infos, folders, texts):
             settings = [_with_step(c, text) for c in candidates]
             study = folder / f"generation_{len(history)}.toml"
-            write_bytes_atomic(study, _study_text(settings, engine, _stresses(test, rows, info)).encode())
+            write_bytes_atomic(study, _study_text(settings, engine, _stresses(test, rows, info), replicates).encode())
             run_generation(study, folder / STUDY_DIR)
             # keyed in the order of `params` on both sides (PARAMETERS' order is not --params' order)
-            values = _case_values(folder / STUDY_DIR, quantity, [p.path for p in params])
+            values = _case_values(folder / STUDY_DIR, quantity, [p.path for p in params], replicates)
             for g, c in zip(got, candidates):
                 g[info["product"]] = values.get(tuple(round(c[p.path], 12) for p in params), NO_VALUES)
         bad = [[st if len(products) == 1 else f"{name}: {st}" for name, v in g.items() for st in v.unanswered]
@@ -450,14 +471,15 @@ def _with_step(setting: dict, scene_text: str) -> dict:
     return setting | {"timestep.rayleigh_fraction": step_fraction(scene_from_dict(data))}
 
 
-def _study_text(settings: list[dict], engine: str, stresses: list[float] = ()) -> str:
-    """One generation's study: a case per candidate, or per candidate and crush stress."""
+def _study_text(settings: list[dict], engine: str, stresses: list[float] = (), replicates: int = 1) -> str:
+    """One generation's study: a case per candidate, or per candidate and crush stress, at `replicates`
+    insertion seeds each (one: the scene's own, so a fit's cases keep their ids)."""
     from demdeck.lab.compare import SCENE_TOML
 
     cases = [s | {CRUSH_STRESS_KEY: v} for s in settings for v in stresses] if stresses else settings
     cases = "".join("\n[[cases]]\n" + "".join(f'"{k}" = {v!r}\n' for k, v in s.items()) for s in cases)
     return (f'# demdeck lab calibrate: one generation of candidates\nname = "calibration"\nbase = "{SCENE_TOML}"\n'
-            f'engine = "{engine}"\n\n[sweep]\n' + cases)
+            f'engine = "{engine}"\n' + (f"replicates = {replicates}\n" if replicates > 1 else "") + "\n[sweep]\n" + cases)
 
 
 def _figure(history: list[dict], path: Path, product: str) -> None:

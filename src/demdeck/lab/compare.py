@@ -193,6 +193,12 @@ def check_crush_lateral(lateral_grains: int) -> None:
                        f"crush at 1.6-3.8 GPa before any load (docs/lab.md)")
 
 
+def check_replicates(replicates) -> None:
+    """One sentence unless `replicates` (insertion seeds per case: `lab run`, `lab calibrate`) is 1 to 64."""
+    if isinstance(replicates, bool) or not isinstance(replicates, int) or not 1 <= replicates <= 64:
+        raise DemError(f"--replicates must be a whole number from 1 to 64 (got {replicates})")
+
+
 def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_grains: int, engine: str,
                   crush_stresses_psi=None, crushing: bool = False,
                   calibration: str | tuple[str, ...] | None = None, overrides: list[str] = ()) -> Path:
@@ -205,8 +211,7 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
 
     if test not in TESTS:
         raise DemError(f"the lab test must be one of {', '.join(TESTS)} (got {test!r})")
-    if isinstance(replicates, bool) or not 1 <= replicates <= 64:
-        raise DemError(f"--replicates must be a whole number from 1 to 64 (got {replicates})")
+    check_replicates(replicates)
     info = product(name)
     text = protocol_text(test, info, lateral_grains, crush_stresses_psi, crushing, calibration)
     names = () if calibration is None else calibration_list(calibration)
