@@ -146,3 +146,24 @@ def test_lab_run_set_changes_every_case_and_is_recorded(tmp_path):
         assert proc.returncode != 0 and said in proc.stderr and "Traceback" not in proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "bad").exists()
+
+
+def test_lab_run_set_softer_grain_gets_the_step_its_loaded_pack_allows(tmp_path):
+    """`lab run --set material.youngs_modulus_pa=...`, a fit's softer candidate on a validation product: the
+    protocol's time step follows the setting (as a fit's own case does), so the run is not refused past the
+    loaded pack's stable step; a step the user sets is theirs."""
+    from demdeck.lab.protocols import RAYLEIGH_FRACTION
+
+    soft = ["material.youngs_modulus_pa=2e10"]
+    study = compare.write_lab_dir("conductivity", CERAMIC, tmp_path / "soft", replicates=1, lateral_grains=4,
+                                  engine="liggghts", overrides=soft)
+    fraction = tomllib.loads((tmp_path / "soft" / compare.SCENE_TOML).read_text())["timestep"]["rayleigh_fraction"]
+    assert fraction < RAYLEIGH_FRACTION
+    (case,) = load_study(study, soft).cases      # refused before the step followed the setting
+    assert case.scene["material"]["youngs_modulus_pa"] == 2e10
+    own = soft + ["timestep.rayleigh_fraction=0.05"]
+    study = compare.write_lab_dir("conductivity", CERAMIC, tmp_path / "own", replicates=1, lateral_grains=4,
+                                  engine="liggghts", overrides=own)
+    assert tomllib.loads((tmp_path / "own" / compare.SCENE_TOML).read_text())["timestep"]["rayleigh_fraction"] == fraction
+    (case,) = load_study(study, own).cases
+    assert case.scene["timestep"]["rayleigh_fraction"] == 0.05

@@ -459,16 +459,11 @@ def _with_step(setting: dict, scene_text: str) -> dict:
     """A candidate's case: its parameters and the time-step fraction the protocol gives the scene with them
     (lab.protocols.step_fraction: a softer or lighter grain moves the loaded pack's stable step, and the
     sweep refuses a case past it)."""
-    import tomllib
+    from demdeck.lab.protocols import settings_step_fraction
+    from demdeck.scene.overrides import split_key
 
-    from demdeck.lab.protocols import step_fraction
-    from demdeck.scene.load import scene_from_dict
-    from demdeck.scene.overrides import apply_setting, split_key
-
-    data = tomllib.loads(scene_text)
-    for key, value in setting.items():
-        apply_setting(data, split_key(key), value)
-    return setting | {"timestep.rayleigh_fraction": step_fraction(scene_from_dict(data))}
+    settings = [(split_key(key), value) for key, value in setting.items()]
+    return setting | {"timestep.rayleigh_fraction": settings_step_fraction(scene_text, settings=settings)}
 
 
 def _study_text(settings: list[dict], engine: str, stresses: list[float] = (), replicates: int = 1) -> str:

@@ -132,11 +132,11 @@ def crush_stresses(info: dict) -> tuple[float, list[float]]:
 
 
 def protocol_text(test: str, info: dict, lateral_grains: int, crush_stresses_psi=None, crushing: bool = False,
-                  calibration: str | tuple[str, ...] | None = None) -> str:
+                  calibration: str | tuple[str, ...] | None = None, settings=()) -> str:
     """What `demdeck lab scene` prints: the conductivity scene (`crushing`: its grains crush), or the crush study
     (its grains always crush), as TOML; `calibration`: a shipped calibrated set, or several that fit different
-    values (`material.calibration`). A
-    crush study runs a fresh pack at each of `crush_stresses_psi` when given (e.g. only the sheet's own
+    values (`material.calibration`); `settings`: the (path, value) pairs a run applies on top (`lab run --set`),
+    which the protocol's time step follows. A crush study runs a fresh pack at each of `crush_stresses_psi` when given (e.g. only the sheet's own
     stresses: every lab value compared at a fraction of the cost, the K-value then only bounded), else the
     staircase."""
     from demdeck.lab import protocols
@@ -153,17 +153,18 @@ def protocol_text(test: str, info: dict, lateral_grains: int, crush_stresses_psi
             raise DemError("--stresses needs at least one closure stress in psi")
         # a staircase of one step (the lowest) joined by the rest: exactly these stresses
         return protocols.crush_study(info["material"], info["grade"], top_psi=psi[0], start_psi=psi[0],
-                                     lateral_grains=lateral_grains, also_psi=psi, calibration=calibration).toml
+                                     lateral_grains=lateral_grains, also_psi=psi, calibration=calibration,
+                                     settings=settings).toml
     if test == "conductivity":
         stresses = conductivity_stresses(info)
         if not stresses:
             raise DemError(f"{info['product']} has no conductivity rows up to {MAX_CONDUCTIVITY_PSI:g} psi in the "
                            f"lab data set: `demdeck lab data` lists what each product has")
         return protocols.conductivity_scene(info["material"], info["grade"], stresses, lateral_grains,
-                                            crushing=crushing, calibration=calibration).toml
+                                            crushing=crushing, calibration=calibration, settings=settings).toml
     top, own = crush_stresses(info)
     return protocols.crush_study(info["material"], info["grade"], top_psi=top, lateral_grains=lateral_grains,
-                                 also_psi=own, calibration=calibration).toml
+                                 also_psi=own, calibration=calibration, settings=settings).toml
 
 
 def calibration_size_warnings(calibration: str | tuple[str, ...] | None, lateral_grains: int) -> list[str]:
@@ -204,16 +205,19 @@ def write_lab_dir(test: str, name: str, out: Path, *, replicates: int, lateral_g
                   calibration: str | tuple[str, ...] | None = None, overrides: list[str] = ()) -> Path:
     """Lay out (or, for the same test, product and settings, reuse) the lab directory; returns its study
     file. `overrides` (`lab run --set KEY=VALUE`) change the protocol's scene in every case: they are
-    checked on the study before anything is written, and lab.json records them."""
+    checked on the study before anything is written, lab.json records them, and the protocol's time step
+    follows them (a softer grain's loaded pack asks for a shorter one) unless they set the step themselves."""
     from demdeck.fsutil import write_bytes_atomic, write_json_atomic
     from demdeck.outdir import claim_dir
     from demdeck.scene.materials import calibrated_values, calibration_list
+    from demdeck.scene.overrides import parse_override
 
     if test not in TESTS:
         raise DemError(f"the lab test must be one of {', '.join(TESTS)} (got {test!r})")
     check_replicates(replicates)
     info = product(name)
-    text = protocol_text(test, info, lateral_grains, crush_stresses_psi, crushing, calibration)
+    text = protocol_text(test, info, lateral_grains, crush_stresses_psi, crushing, calibration,
+                         [parse_override(o) for o in overrides])
     names = () if calibration is None else calibration_list(calibration)
     # the grains crush in the crush test, with --crushing, or where a calibrated set was fitted crushing
     crushes = crushing or test == "crush" or any(calibrated_values(n)[1].get("breakage.enabled") for n in names)

@@ -210,17 +210,29 @@ def step_fraction(scene: Scene) -> float:
     return min(RAYLEIGH_FRACTION, math.floor(100 * limit["dt_s"] / runplan.timestep(scene)[1]) / 100)
 
 
-def _validated(text: str, table: str | None = None) -> Scene:
-    """The scene of a TOML text (of its `table`, a study's "scene")."""
+def _validated(text: str, table: str | None = None, settings=()) -> Scene:
+    """The scene of a TOML text (of its `table`, a study's "scene"), with `settings` applied: (path, value)
+    pairs as `--set` parses them (scene.overrides.parse_override)."""
     from demdeck.scene.load import scene_from_dict
+    from demdeck.scene.overrides import apply_setting
 
     data = tomllib.loads(text)
-    return scene_from_dict(data[table] if table else data)
+    data = data[table] if table else data
+    for path, value in settings:
+        apply_setting(data, path, value)
+    return scene_from_dict(data)
+
+
+def settings_step_fraction(text: str, table: str | None = None, settings=()) -> float:
+    """step_fraction of the scene TOML `text` (its `table`) with `settings` ((path, value) pairs, as `--set`
+    parses them) applied: a fit's candidate or a `lab run --set` grain that is softer or lighter moves the
+    loaded pack's stable step. A time-step setting among them is the user's own step and is left out."""
+    return step_fraction(_validated(text, table, [(p, v) for p, v in settings if p[0] != "timestep"]))
 
 
 def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: int = 8,
                        seed: int = 32452867, crushing: bool = False,
-                       calibration: str | tuple[str, ...] | None = None) -> Protocol:
+                       calibration: str | tuple[str, ...] | None = None, settings=()) -> Protocol:
     """ISO 13503-5 conductivity of `proppant` (a scene proppant class, scene/materials.py) in `grade` ("40/70"): 2 lb/ft^2 in a periodic
     volume `lateral_grains` Sauter diameters across, loaded up the staircase `stresses_psi` (rising, psi).
     The default 8 across holds 490-1710 grains from ceramic 16/30 to silica sand 40/70 (the shipped proppant
@@ -228,7 +240,8 @@ def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: 
     crush at every stage ([breakage] with its defaults: Apollonian fragments, the fines kept as grains that
     fill the pores, Kozeny-Carman on the Sauter diameter of every grain, fines included; docs/breakage.md).
     `calibration`: a shipped calibrated set of the proppant, or several that fit different values
-    (`material.calibration`, docs/materials.md), whose values the time step then follows. SceneError (one
+    (`material.calibration`, docs/materials.md), whose values the time step then follows, as it follows
+    `settings` ((path, value) pairs the run applies on top, `lab run --set`; not in the text). SceneError (one
     sentence) for a bad argument."""
     stresses, (upper, lower) = _check_inputs(proppant, grade, stresses_psi, lateral_grains, seed)
     if not isinstance(crushing, bool):
@@ -247,13 +260,14 @@ def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: 
                            rayleigh_fraction=fraction, calibration=calibration)
 
     # rendered and validated once at RAYLEIGH_FRACTION; again only where the loaded pack asks for a shorter step
+    # or settings change the probe
     first = body(RAYLEIGH_FRACTION)
-    probe = _validated(first)
-    fraction = step_fraction(probe)
+    probe = None if settings else _validated(first)
+    fraction = step_fraction(probe) if probe else settings_step_fraction(first, settings=settings)
     text = (f"# ISO 13503-5 long-term conductivity as a scene (demdeck.lab.protocols.conductivity_scene):\n"
             f"# {proppant} {grade}, 2 lb/ft^2 (9.765 kg/m^2) on the platen area, {lateral_grains} Sauter "
             f"diameters across, periodic sides.\n" + (first if fraction == RAYLEIGH_FRACTION else body(fraction)))
-    return Protocol(toml=text, scene=probe if fraction == RAYLEIGH_FRACTION else _validated(text))
+    return Protocol(toml=text, scene=probe if probe and fraction == RAYLEIGH_FRACTION else _validated(text))
 
 
 def crush_stresses_psi(top_psi: float, start_psi: float = CRUSH_STEP_PSI) -> list[float]:
@@ -275,18 +289,20 @@ def crush_scene(proppant: str, grade: str, stress_psi: float, lateral_grains: in
 
 def crush_study(proppant: str, grade: str, top_psi: float = 14000.0, start_psi: float = CRUSH_STEP_PSI,
                 lateral_grains: int = 8, seed: int = 32452867, also_psi=(),
-                calibration: str | tuple[str, ...] | None = None) -> Protocol:
+                calibration: str | tuple[str, ...] | None = None, settings=()) -> Protocol:
     """The ISO 13503-2 crush test as a study: one case per stress (a fresh sample each, as the standard
     loads one) from `start_psi` to `top_psi` in 1000 psi steps (`demdeck sweep`), and at the stresses
     `also_psi` (a data sheet's own, e.g. 7500 psi). The K-value follows from the cases' fines
     (breakage.iso.k_value): exact where a step passes 10 % fines, else bounded. `calibration`: a shipped
-    calibrated set of the proppant (`material.calibration`, e.g. a crush fit's strength)."""
+    calibrated set of the proppant (`material.calibration`, e.g. a crush fit's strength). `settings`: (path,
+    value) pairs the run applies on top (`lab run --set`), which the time step follows."""
     stresses = sorted(set(crush_stresses_psi(top_psi, start_psi)) | {float(v) for v in also_psi})
-    return _crush(proppant, grade, stresses, lateral_grains, seed, study=True, calibration=calibration)
+    return _crush(proppant, grade, stresses, lateral_grains, seed, study=True, calibration=calibration,
+                  settings=settings)
 
 
 def _crush(proppant: str, grade: str, stresses: list[float], lateral_grains: int, seed: int, study: bool,
-           calibration: str | tuple[str, ...] | None = None) -> Protocol:
+           calibration: str | tuple[str, ...] | None = None, settings=()) -> Protocol:
     stresses, (upper, lower) = _check_inputs(proppant, grade, stresses, lateral_grains, seed)
     _check_calibration(calibration)
     cell = _cell(grade, proppant, CRUSH_CONCENTRATION_KG_M2, lateral_grains)
@@ -303,13 +319,14 @@ def _crush(proppant: str, grade: str, stresses: list[float], lateral_grains: int
 
     # one time step for every case: the one the top stress allows
     top = body(RAYLEIGH_FRACTION, stresses[-1], "")
-    probe = _validated(top)
-    scene_text = body(step_fraction(probe), stresses[0], prefix)
+    probe = None if settings else _validated(top)
+    scene_text = body(step_fraction(probe) if probe else settings_step_fraction(top, settings=settings),
+                      stresses[0], prefix)
     head = (f"# ISO 13503-2 crush resistance (demdeck.lab.protocols): {proppant} {grade}, 4 lb/ft^2 "
             f"(19.53 kg/m^2) on the platen area, periodic sides, {lateral_grains} Sauter diameters across.\n")
     if not study:   # one sample: the probe is its scene unless the step changed (head: comments only)
         text = head + scene_text
-        return Protocol(toml=text, scene=probe if scene_text == top else _validated(text))
+        return Protocol(toml=text, scene=probe if probe and scene_text == top else _validated(text))
     axis = ", ".join(f"{v:g}" for v in stresses)
     text = (head + f"# one case (a fresh pack) per stress, {axis} psi: demdeck sweep THIS.toml --out DIR\n"
             + f'name = "{name}"\ndescription = "ISO 13503-2 crush staircase, {proppant} {grade}"\n'
