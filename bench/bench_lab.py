@@ -24,6 +24,7 @@ import sys
 import pandas as pd
 
 from bench.common import ROOT, markdown_table, write_section
+from demdeck.lab.compare import KEPT_FROM_PSI, KEPT_TO_PSI, kept_fraction
 
 OUT = ROOT / "runs" / "bench_lab"
 LATERAL = int(os.environ.get("BENCH_LAB_LATERAL", "6"))
@@ -33,8 +34,6 @@ JOBS = os.environ.get("BENCH_LAB_JOBS", "2")
 TESTS = os.environ.get("BENCH_LAB_TESTS", "conductivity,crush").split(",")
 PRODUCTS = os.environ.get("BENCH_LAB_PRODUCTS", "")
 CRUSH_STRESSES = os.environ.get("BENCH_LAB_CRUSH_STRESSES", "")
-#: the closure-stress pair whose conductivity ratio is "the fraction kept" (issue 22/23)
-KEPT_FROM, KEPT_TO = 2000.0, 6000.0
 
 
 def _slug(name: str) -> str:
@@ -71,13 +70,6 @@ def _run(test: str, product: str, lateral: int) -> pd.DataFrame | None:
         print(f"{product} {test}: {proc.stderr.strip().splitlines()[-1:]}", flush=True)
     path = out / "lab_comparison.csv"
     return pd.read_csv(path) if path.is_file() else None
-
-
-def _kept(df: pd.DataFrame, column: str) -> float:
-    c = df[df["quantity"] == "conductivity_md_ft"].set_index("closure_stress_psi")[column]
-    if KEPT_FROM in c and KEPT_TO in c and c[KEPT_FROM] and math.isfinite(c[KEPT_FROM]):
-        return float(c[KEPT_TO] / c[KEPT_FROM])
-    return math.nan
 
 
 def _f(v, digits=3) -> str:
@@ -119,8 +111,8 @@ def _intro(test: str) -> str:
             f"2 lb/ft², crush at 4 lb/ft² {CRUSH_LATERAL} across, {common}; Ohio sandstone platens with the "
             f"grains' elastic embedment subtracted from the width; Kozeny–Carman on the core box, or on the whole "
             f"cell where a pack has no core box (20/40 ceramic: `flow_basis` pack); no crushing, no creep, no fluid; "
-            f"issue 23 is where this gap is to be closed). Ratio = demdeck / lab. Kept = conductivity at {KEPT_TO:.0f} psi over "
-            f"{KEPT_FROM:.0f} psi.\n\n")
+            f"issue 23 is where this gap is to be closed). Ratio = demdeck / lab. Kept = conductivity at {KEPT_TO_PSI:.0f} psi over "
+            f"{KEPT_FROM_PSI:.0f} psi.\n\n")
 
 
 def main() -> None:
@@ -150,8 +142,8 @@ def main() -> None:
             if test == "crush":
                 summary.append([p.product, p.role, span, _k_text(_out(test, p.product)), len(df)])
             else:
-                summary.append([p.product, p.role, test, span, _f(_kept(df, "lab_value"), 2),
-                                _f(_kept(df, "demdeck_value"), 2), len(df)])
+                summary.append([p.product, p.role, test, span, _f(kept_fraction(df, "lab_value"), 2),
+                                _f(kept_fraction(df, "demdeck_value"), 2), len(df)])
         head = (["product", "role", "fines ratio range", "demdeck K (psi)", "lab values"] if test == "crush"
                 else ["product", "role", "test", "ratio range", "lab kept", "demdeck kept", "lab values"])
         body = ("" if test == "crush" or PRODUCTS else "## Against the lab\n\n") + _intro(test)

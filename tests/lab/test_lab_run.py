@@ -87,6 +87,10 @@ def test_lab_run_compares_every_lab_stress_at_2_lb_ft2(lab_run):
     assert (resp["pack_areal_concentration_kg_m2"] / 9.765 - 1).abs().max() < 0.05
     assert "pack areal concentration" in proc.stdout
     assert compare.MEANING["conductivity"] in proc.stdout.replace("\n", " ")
+    # the stress sensitivity, the lab's against demdeck's (one replicate: its own ratio)
+    c = df.set_index("closure_stress_psi")
+    lab_kept, ours = c.loc[6000, "lab_value"] / c.loc[2000, "lab_value"], c.loc[6000, "demdeck_value"] / c.loc[2000, "demdeck_value"]
+    assert f"kept from 2000 to 6000 psi: demdeck {ours:.3f} (one replicate), the lab {lab_kept:.3f}" in proc.stdout
 
 
 def test_every_lab_test_says_what_its_comparison_means():
@@ -106,6 +110,7 @@ def test_lab_compare_rebuilds_the_table_and_the_report_leads_with_it(lab_run):
     assert run_cli("report", out).returncode == 0
     md = (out / "report" / "report.md").read_text()
     assert md.splitlines()[2].startswith("## Against the lab: " + CERAMIC)
+    assert "Conductivity kept from 2000 to 6000 psi: demdeck" in md
     assert (out / "report" / "figures" / "lab_conductivity_md_ft.png").stat().st_size > 10_000
 
 
@@ -167,3 +172,19 @@ def test_lab_run_set_softer_grain_gets_the_step_its_loaded_pack_allows(tmp_path)
     assert tomllib.loads((tmp_path / "own" / compare.SCENE_TOML).read_text())["timestep"]["rayleigh_fraction"] == fraction
     (case,) = load_study(study, own).cases
     assert case.scene["timestep"]["rayleigh_fraction"] == 0.05
+
+
+def test_the_kept_fraction_is_the_replicates_mean_with_its_standard_error():
+    """Comparison.kept_text: each replicate's conductivity at 6000 over 2000 psi, their mean ± standard error,
+    against the ratio of the lab's rows; a replicate without an answer at either stress is not in it."""
+    table = pd.DataFrame({"quantity": ["conductivity_md_ft"] * 3, "closure_stress_psi": [2000.0, 4000.0, 6000.0],
+                          "lab_value": [2000.0, 1500.0, 1200.0], "demdeck_value": [1.0, 1.0, 1.0]})
+    settled = pd.DataFrame({"case_id": ["a", "a", "b", "b", "c"], "closure_stress_psi": [2000.0, 6000.0] * 2 + [2000.0],
+                            "conductivity_md_ft": [1000.0, 800.0, 1000.0, 700.0, 900.0]})
+    kept = compare._replicates_kept(settled)
+    assert kept == pytest.approx((0.8, 0.7))
+    text = compare.Comparison(table, 1.0, 1.0, "conductivity", kept=kept).kept_text()
+    assert text == ("conductivity kept from 2000 to 6000 psi: demdeck 0.750 ± 0.05 (standard error of 2 "
+                    "replicates), the lab 0.600")
+    assert compare.Comparison(table, 1.0, 1.0, "crush", kept=kept).kept_text() is None
+    assert "no replicate has an answer at both" in compare.Comparison(table, 1.0, 1.0, "conductivity").kept_text()

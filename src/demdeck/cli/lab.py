@@ -73,7 +73,9 @@ def _print_comparison(lab_dir) -> int:
 
     comp = compare.compare(lab_dir)
     print(comp.table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"\n{comp.concentration_text()}\n{lab_dir}/{compare.COMPARISON}: {comp.meaning}")
+    kept = comp.kept_text()
+    print(("\n" + kept if kept else "") + f"\n{comp.concentration_text()}\n{lab_dir}/{compare.COMPARISON}: "
+          f"{comp.meaning}")
     for line in comp.left_out:   # stages that are no answer: blank or fewer replicates in the table
         print(f"not an answer: {line}", file=sys.stderr)
     return 0

@@ -46,6 +46,9 @@ LAB_JSON, SCENE_TOML, STUDY_TOML, STUDY_DIR = "lab.json", "scene.toml", "study.t
 COMPARISON = "lab_comparison.csv"
 #: the conductivity staircase stops here (ISO 13503-5 data sheets go higher for bauxite; the issue's scope)
 MAX_CONDUCTIVITY_PSI = 10000.0
+#: the closure stresses whose conductivity ratio is "the fraction kept", the stress sensitivity issue 23 holds
+#: against the lab's (within 0.10)
+KEPT_FROM_PSI, KEPT_TO_PSI = 2000.0, 6000.0
 #: the top of the crush staircase when the product's data stop lower: 10 % fines or this, whichever first
 CRUSH_TOP_PSI = 14000.0
 #: the crush test's narrowest periodic cell, in Sauter diameters: measured 2026-12-24 (docs/lab.md "The crush
@@ -76,6 +79,9 @@ class Comparison:
     overrides: tuple[str, ...] = ()     # `lab run --set`: the protocol's scene changed (lab.json)
     calibration: tuple[str, ...] = ()   # `lab run --calibration`: the shipped calibrated set(s) (lab.json)
     crushing: bool = False              # the conductivity test's grains crushed (lab.json)
+    #: the replicates' conductivity kept from KEPT_FROM_PSI to KEPT_TO_PSI, one per replicate with an answer
+    #: at both (conductivity test; empty where none)
+    kept: tuple[float, ...] = ()
 
     @property
     def meaning(self) -> str:
@@ -89,6 +95,23 @@ class Comparison:
         changed = (f" The protocol's scene was run with {', '.join(self.overrides)} (`demdeck lab run --set`)."
                    if self.overrides else "")
         return MEANING[self.test] + sets + crush + changed
+
+    def kept_text(self) -> str | None:
+        """The stress sensitivity in one line: the fraction of conductivity kept from KEPT_FROM_PSI to
+        KEPT_TO_PSI, demdeck's (the replicates' mean and its standard error) against the lab's; None where the
+        product's rows lack either stress (or the test is crush)."""
+        lab = kept_fraction(self.table, "lab_value")
+        if self.test != "conductivity" or not math.isfinite(lab):
+            return None
+        n = len(self.kept)
+        if not n:
+            ours = "no replicate has an answer at both"
+        else:
+            mean = sum(self.kept) / n
+            se = (f" ± {pd.Series(self.kept).std(ddof=1) / math.sqrt(n):.2g} (standard error of {n} replicates)"
+                  if n > 1 else " (one replicate)")
+            ours = f"demdeck {mean:.3f}{se}"
+        return f"conductivity kept from {KEPT_FROM_PSI:.0f} to {KEPT_TO_PSI:.0f} psi: {ours}, the lab {lab:.3f}"
 
     def concentration_text(self) -> str:
         if not math.isfinite(self.concentration_kg_m2):
@@ -319,7 +342,30 @@ def compare(lab_dir: str | Path) -> Comparison:
     target = CONDUCTIVITY_CONCENTRATION_KG_M2 if meta["test"] == "conductivity" else CRUSH_CONCENTRATION_KG_M2
     return Comparison(df, float(conc.mean()) if len(conc) else math.nan, target, meta["test"],
                       tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()),
-                      tuple(meta.get("overrides", ())), _names(meta.get("calibration")), bool(meta.get("crushing")))
+                      tuple(meta.get("overrides", ())), _names(meta.get("calibration")), bool(meta.get("crushing")),
+                      _replicates_kept(settled) if meta["test"] == "conductivity" else ())
+
+
+def kept_fraction(table: pd.DataFrame, column: str) -> float:
+    """A comparison table's conductivity at KEPT_TO_PSI over KEPT_FROM_PSI in `column` (lab_value or
+    demdeck_value: the ratio of the means); NaN where either is missing."""
+    c = table[table["quantity"] == "conductivity_md_ft"].set_index("closure_stress_psi")[column]
+    if KEPT_FROM_PSI in c and KEPT_TO_PSI in c and math.isfinite(c[KEPT_FROM_PSI]) and c[KEPT_FROM_PSI]:
+        return float(c[KEPT_TO_PSI] / c[KEPT_FROM_PSI])
+    return math.nan
+
+
+def _replicates_kept(settled: pd.DataFrame) -> tuple[float, ...]:
+    """Per case (a replicate) with an answer at both KEPT_FROM_PSI and KEPT_TO_PSI: its conductivity kept."""
+    if not len(settled) or "conductivity_md_ft" not in settled:
+        return ()
+    kept = []
+    for _, g in settled.groupby("case_id", sort=False):
+        c = {float(p): float(v) for p, v in zip(g["closure_stress_psi"], pd.to_numeric(g["conductivity_md_ft"],
+                                                                                      errors="coerce"))}
+        if all(math.isfinite(c.get(p, math.nan)) for p in (KEPT_FROM_PSI, KEPT_TO_PSI)) and c[KEPT_FROM_PSI]:
+            kept.append(c[KEPT_TO_PSI] / c[KEPT_FROM_PSI])
+    return tuple(kept)
 
 
 def _names(calibration: str | list[str] | None) -> tuple[str, ...]:
