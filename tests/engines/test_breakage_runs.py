@@ -88,9 +88,13 @@ def test_a_crushing_pack_answers_fines_and_k_value(crushed):
     # the fragments grow into place damped: once grown the fastest of a round moves at a few times the servo's
     # top speed (1 m/s here). Two equal fragments, undamped, left at a median 5 m/s, up to 30, damped at a
     # median of at most 3; the eight of an Apollonian crush, light hexlet spheres among them, at a median of
-    # 1.6 (LIGGGHTS) and 5.6 m/s (LAMMPS), at most 6.7 m/s (docs/breakage.md)
+    # 1.6 (LIGGGHTS) and 5.6 m/s (LAMMPS), at most 6.7 m/s (docs/breakage.md). On a 2-core AMD EPYC (2026-12-24)
+    # the same LIGGGHTS run gave other packs (the last bits of a library's arithmetic differ by CPU, and a
+    # crushing pack is chaotic): a median 4.5 m/s, and 22.7 m/s in one round crushing six grains among earlier
+    # fragments at 6000 psi. So the bound on the fastest is the undamped run's top, 30 m/s: it catches a
+    # fragment blown out of an overlap (hundreds of m/s), not the damping's tail
     speeds = log.loc[log["crushed"] > 0, "fragment_speed_max_m_s"]
-    assert len(speeds) and speeds.median() <= 8.0 and speeds.max() <= 20.0, speeds.tolist()
+    assert len(speeds) and speeds.median() <= 8.0 and speeds.max() <= 30.0, speeds.tolist()
     # each crushed grain became its fragments (the default: the 8 of an Apollonian generation 1)
     assert summary["fragment_model"] == "apollonian"
     assert summary["grains_last"] - summary["grains_first"] == int(log["fragments"].sum() - log["crushed"].sum())
