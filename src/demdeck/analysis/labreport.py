@@ -26,13 +26,13 @@ def lab_sections(lab_dir: Path, fig_dir: Path) -> list[tuple[str, str, object]]:
     df = comp.table
     meta = lab.read_meta(lab_dir)
     name = meta["product"]
+    kept = comp.kept_text()   # the stress sensitivity: said under the table, before the details
     sections: list[tuple[str, str, object]] = [
         ("h2", f"Against the lab: {name}, {meta['test']} test ({meta['role']} product)", _cells(df)),
+        *([("p", kept[0].upper() + kept[1:] + ".", None)] if kept else []),
         ("p", f"One row per lab value of the product ({lab.COMPARISON}); demdeck: the mean over the replicates "
               f"whose stage settled at that closure stress, ± their sample standard deviation; ratio = "
               f"demdeck / lab; {comp.concentration_text()}. {comp.meaning} Sources and test conditions: `demdeck lab data`.", None)]
-    if comp.kept_text():   # the stress sensitivity, said once
-        sections.append(("p", comp.kept_text()[0].upper() + comp.kept_text()[1:] + ".", None))
     if comp.left_out:   # stages that are no answer: the blank cells and the fewer replicates above
         sections.append(("p", "Left out of the comparison as no answer (lab.compare.stage_answers): "
                               + "; ".join(comp.left_out) + ".", None))

@@ -223,11 +223,16 @@ def _validated(text: str, table: str | None = None, settings=()) -> Scene:
     return scene_from_dict(data)
 
 
+def _step_probe(text: str, table: str | None = None, settings=()) -> Scene:
+    """The scene whose loaded pack sets the protocol's step: `text` (its `table`) with `settings` ((path,
+    value) pairs, as `--set` parses them) applied but for a time-step setting, which is the user's own step."""
+    return _validated(text, table, [(p, v) for p, v in settings if p[0] != "timestep"])
+
+
 def settings_step_fraction(text: str, table: str | None = None, settings=()) -> float:
-    """step_fraction of the scene TOML `text` (its `table`) with `settings` ((path, value) pairs, as `--set`
-    parses them) applied: a fit's candidate or a `lab run --set` grain that is softer or lighter moves the
-    loaded pack's stable step. A time-step setting among them is the user's own step and is left out."""
-    return step_fraction(_validated(text, table, [(p, v) for p, v in settings if p[0] != "timestep"]))
+    """step_fraction of the scene TOML `text` with `settings` applied (_step_probe): a fit's candidate or a
+    `lab run --set` grain that is softer or lighter moves the loaded pack's stable step."""
+    return step_fraction(_step_probe(text, table, settings))
 
 
 def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: int = 8,
@@ -260,14 +265,15 @@ def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: 
                            rayleigh_fraction=fraction, calibration=calibration)
 
     # rendered and validated once at RAYLEIGH_FRACTION; again only where the loaded pack asks for a shorter step
-    # or settings change the probe
+    # or settings made the probe another scene than the text's
     first = body(RAYLEIGH_FRACTION)
-    probe = None if settings else _validated(first)
-    fraction = step_fraction(probe) if probe else settings_step_fraction(first, settings=settings)
+    probe = _step_probe(first, settings=settings)
+    fraction = step_fraction(probe)
     text = (f"# ISO 13503-5 long-term conductivity as a scene (demdeck.lab.protocols.conductivity_scene):\n"
             f"# {proppant} {grade}, 2 lb/ft^2 (9.765 kg/m^2) on the platen area, {lateral_grains} Sauter "
             f"diameters across, periodic sides.\n" + (first if fraction == RAYLEIGH_FRACTION else body(fraction)))
-    return Protocol(toml=text, scene=probe if probe and fraction == RAYLEIGH_FRACTION else _validated(text))
+    same = not settings and fraction == RAYLEIGH_FRACTION
+    return Protocol(toml=text, scene=probe if same else _validated(text))
 
 
 def crush_stresses_psi(top_psi: float, start_psi: float = CRUSH_STEP_PSI) -> list[float]:
@@ -319,14 +325,13 @@ def _crush(proppant: str, grade: str, stresses: list[float], lateral_grains: int
 
     # one time step for every case: the one the top stress allows
     top = body(RAYLEIGH_FRACTION, stresses[-1], "")
-    probe = None if settings else _validated(top)
-    scene_text = body(step_fraction(probe) if probe else settings_step_fraction(top, settings=settings),
-                      stresses[0], prefix)
+    probe = _step_probe(top, settings=settings)
+    scene_text = body(step_fraction(probe), stresses[0], prefix)
     head = (f"# ISO 13503-2 crush resistance (demdeck.lab.protocols): {proppant} {grade}, 4 lb/ft^2 "
             f"(19.53 kg/m^2) on the platen area, periodic sides, {lateral_grains} Sauter diameters across.\n")
     if not study:   # one sample: the probe is its scene unless the step changed (head: comments only)
         text = head + scene_text
-        return Protocol(toml=text, scene=probe if probe and scene_text == top else _validated(text))
+        return Protocol(toml=text, scene=probe if not settings and scene_text == top else _validated(text))
     axis = ", ".join(f"{v:g}" for v in stresses)
     text = (head + f"# one case (a fresh pack) per stress, {axis} psi: demdeck sweep THIS.toml --out DIR\n"
             + f'name = "{name}"\ndescription = "ISO 13503-2 crush staircase, {proppant} {grade}"\n'
