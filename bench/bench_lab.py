@@ -109,8 +109,9 @@ def _intro(test: str) -> str:
     return (f"Every product of the lab data set (`demdeck lab data`; sources in docs/lab.md) run through its lab "
             f"protocol (`demdeck lab run`): conductivity in a periodic cell {LATERAL} Sauter diameters across at "
             f"2 lb/ft², crush at 4 lb/ft² {CRUSH_LATERAL} across, {common}; Ohio sandstone platens with the "
-            f"grains' elastic embedment subtracted from the width; Kozeny–Carman on the core box, or on the whole "
-            f"cell where a pack has no core box (20/40 ceramic: `flow_basis` pack); no crushing, no creep, no fluid; "
+            f"grains' elastic embedment subtracted from the width; Kozeny–Carman on the whole gap between the "
+            f"platens, the layers along them included, as the lab's flow passes them (`flow_basis` pack, docs/lab.md "
+            f"\"The flow basis\"); no crushing, no creep, no fluid; "
             f"issue 23 is where this gap is to be closed). Ratio = demdeck / lab. Kept = conductivity at {KEPT_TO_PSI:.0f} psi over "
             f"{KEPT_FROM_PSI:.0f} psi.\n\n")
 

@@ -41,6 +41,8 @@ def test_conductivity_scene_holds_2_lb_ft2_on_the_platen_area(family, grade, lat
     assert s.material.proppant == family
     assert s.domain.size_m[0] == pytest.approx(lateral * s.particles.sauter_diameter_m, rel=1e-3)
     assert [st.closure_stress_psi for st in s.stages if st.closure_stress_psi] == [2000, 4000, 6000, 8000, 10000]
+    # the lab's flow passes every layer between the faces: Kozeny-Carman and the width of the whole gap
+    assert s.response.flow_basis == "pack"
 
 
 def test_conductivity_with_crushing_is_the_same_scene_with_its_grains_crushing():
@@ -97,6 +99,7 @@ def test_crush_study_is_one_fresh_pack_per_1000_psi_step_at_4_lb_ft2(tmp_path):
         assert len(loads) == 1                       # a fresh sample per stress, as the standard loads one
         stresses.append(loads[0]["closure_stress_psi"])
         assert case.scene["breakage"]["enabled"] and case.scene["domain"]["periodic"] == ["x", "y"]
+        assert "flow_basis" not in case.scene.get("response", {})   # fines, not flow: the default core box
     assert stresses == [1000, 2000, 3000, 4000, 5000, 6000]
     assert P.areal_concentration_kg_m2(p.scene) == pytest.approx(P.CRUSH_CONCENTRATION_KG_M2, rel=0.05)
     one = P.crush_scene("ceramic", "40/70", 8000, lateral_grains=3)

@@ -172,6 +172,35 @@ def test_kozeny_carman_and_conductivity_hold_for_the_tables_own_numbers(packs):
 
 
 @requires_liggghts
+def test_the_pack_flow_basis_reads_the_whole_gap_of_the_same_dumps(packs, tmp_path):
+    """`[response] flow_basis = "pack"` on the same LIGGGHTS run: Kozeny-Carman and the width of the whole
+    cell (its porosity, every grain's Sauter diameter), the core box still measured; the looser layers along
+    the platens make the gap's permeability the larger."""
+    import shutil
+
+    from demdeck.products.response import response_table
+
+    run_dir, core = packs["silica_sand"]
+    copy = shutil.copytree(run_dir, tmp_path / "run")
+    record = json.loads((copy / "scene.json").read_text())
+    record["scene"].setdefault("response", {})["flow_basis"] = "pack"
+    (copy / "scene.json").write_text(json.dumps(record))
+    pack = response_table(copy)
+    assert (pack["flow_basis"] == "pack").all() and (core["flow_basis"] == "core").all()
+    assert np.allclose(pack["porosity_core"], core["porosity_core"], rtol=1e-12)
+    assert np.allclose(pack["porosity"], core["porosity"], rtol=1e-12)
+    assert (pack["porosity"] > pack["porosity_core"]).all()
+    for r in pack.itertuples():
+        n, d = r.porosity, r.sauter_diameter_m
+        assert d == pytest.approx(3e-4, rel=1e-9)                       # every grain: one size here
+        assert r.permeability_m2 == pytest.approx(d ** 2 * n ** 3 / (180 * (1 - n) ** 2), rel=1e-12)
+        assert r.pack_width_m == pytest.approx(r.areal_concentration_kg_m2 / (2650 * (1 - n))
+                                               - r.embedment_lower_m - r.embedment_upper_m, rel=1e-12)
+    assert (pack["permeability_m2"].to_numpy() > core["permeability_m2"].to_numpy()).all()
+    assert core_too_small_sentence(pack, "stage") is None
+
+
+@requires_liggghts
 def test_the_emt_strains_start_at_the_seating_stress_as_the_dem_strain_does(packs):
     _, resp = packs["silica_sand"]
     seat = 200 * 6894.757293168
@@ -343,3 +372,18 @@ def test_stage_pack_without_a_core_box_where_there_is_room_for_one():
     assert without["flow_basis"] == "pack" and without["core_box"] is None
     assert math.isnan(without["solid_fraction_core"]) and without["sauter_diameter_m"] == pytest.approx(0.001)
     assert without["solid_fraction"] == pytest.approx(with_box["solid_fraction"])
+    # [response] flow_basis = "pack": the whole cell for the flow, the core box still measured
+    chosen = stage_pack(parts, cons, geo, 0.01, flow="pack")
+    assert chosen["flow_basis"] == "pack" and chosen["core_box"] == with_box["core_box"]
+    assert chosen["solid_fraction_core"] == pytest.approx(with_box["solid_fraction_core"])
+    assert chosen["flow_box"] == without["flow_box"] != with_box["flow_box"]
+
+
+def test_a_pack_basis_by_choice_is_not_a_core_box_too_small():
+    """core_too_small_sentence speaks of rows whose core box is missing, not of a scene that chose the whole
+    cell ([response] flow_basis = "pack") and has its core columns."""
+    row = dict(stage="load_2000psi", settled=True, flow_basis="pack", porosity=0.42, core_size_diameters=6.0)
+    assert core_too_small_sentence(pd.DataFrame([dict(row, porosity_core=0.40)]), "stage") is None
+    small = core_too_small_sentence(pd.DataFrame([dict(row, porosity_core=math.nan, core_size_diameters=3.0)]),
+                                    "stage")
+    assert small.startswith("the core box is too small at stage(s) load_2000psi: 3 largest grain diameters")

@@ -192,9 +192,9 @@ def protocol_text(test: str, info: dict, lateral_grains: int, crush_stresses_psi
 
 def calibration_size_warnings(calibration: str | tuple[str, ...] | None, lateral_grains: int) -> list[str]:
     """One sentence per calibrated set fitted on a cell of another width than `lateral_grains`: a fitted value
-    is an effective one of the cell it was fitted in (at 4 Sauter diameters across a conductivity pack has no
-    core box, and conductivity takes the whole cell's porosity, the platens' looser layers included; at 8 it
-    takes the core's)."""
+    is an effective one of the cell it was fitted in (the conductivity protocol reads the whole gap at every
+    width, `[response] flow_basis = "pack"`, and the shipped sets move by a few per cent from 4 to 8 across:
+    docs/lab.md "The flow basis")."""
     from demdeck.scene.materials import calibration as shipped, calibration_list
 
     out = []

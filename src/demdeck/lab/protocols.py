@@ -153,8 +153,10 @@ def _toml_names(calibration: str | tuple[str, ...]) -> str:
 
 def _scene_toml(*, name: str, description: str, proppant: str, grade: str, cell: dict, stages: list[str],
                 seed: int, breakage: bool, platen: str, platen_note: str, prefix: str = "",
-                rayleigh_fraction: float = RAYLEIGH_FRACTION, calibration: str | tuple[str, ...] | None = None) -> str:
-    """The scene as TOML; `prefix` nests every table (a study's inline [scene])."""
+                rayleigh_fraction: float = RAYLEIGH_FRACTION, calibration: str | tuple[str, ...] | None = None,
+                flow_basis: str = "core") -> str:
+    """The scene as TOML; `prefix` nests every table (a study's inline [scene]); `flow_basis` the response's
+    ("pack" for conductivity: the lab's flow passes every layer between the faces)."""
     half, h, m = cell["side"] / 2, cell["height"], cell["margin"]
     p = f"{prefix}." if prefix else ""
     head = f"[{prefix}]\n" if prefix else ""
@@ -180,6 +182,9 @@ def _scene_toml(*, name: str, description: str, proppant: str, grade: str, cell:
              f"grow_to_fraction = {GROWN_FRACTION}", f"seed = {seed}", "",
              *stages,
              f"[{p}outputs]", "every_steps = 1000", ""]
+    if flow_basis != "core":
+        lines += [f"[{p}response]", f'flow_basis = "{flow_basis}"   # Kozeny-Carman and the width of the whole '
+                  "gap, the layers along the faces included, as the cell's flow passes them (docs/lab.md)", ""]
     if breakage:
         lines += [f"[{p}breakage]", "enabled = true   # fines below the grade's lower sieve (ISO 13503-2)",
                   f"max_rounds = {CRUSH_MAX_ROUNDS}   # crush rounds until no grain crushes (CRUSH_MAX_ROUNDS)", ""]
@@ -262,7 +267,7 @@ def conductivity_scene(proppant: str, grade: str, stresses_psi, lateral_grains: 
                            stages=_stage_tables("", [(_stage_name("load", v), v) for v in stresses], cell["height"]),
                            platen="sandstone",
                            platen_note="Ohio sandstone faces, as ISO 13503-5 (scene/materials.py PLATENS)",
-                           rayleigh_fraction=fraction, calibration=calibration)
+                           rayleigh_fraction=fraction, calibration=calibration, flow_basis="pack")
 
     # rendered and validated once at RAYLEIGH_FRACTION; again only where the loaded pack asks for a shorter step
     # or settings made the probe another scene than the text's

@@ -97,9 +97,11 @@ RESPONSE_SCHEMA: dict[str, str] = {
                            "is no core box: the core columns are blank and flow_basis is \"pack\".",
     "flow_basis": "What permeability_m2, pack_width_m and conductivity_md_ft (and the EMT columns) are "
                   "computed from: \"core\" (porosity_core, the core box's Sauter diameter, "
-                  "solid_fraction_core) or, where the core box is too small, \"pack\" (the whole cell's "
-                  "porosity and solid_fraction, the Sauter diameter of every grain in the cell); a pack "
-                  "value includes the looser layers along the platens and walls. One basis for every stage "
+                  "solid_fraction_core) or \"pack\" (the whole cell's porosity and solid_fraction, the "
+                  "Sauter diameter of every grain in the cell): where the core box is too small, or where "
+                  "the scene asks for it ([response] flow_basis = \"pack\", as the lab's conductivity "
+                  "protocol does: the lab's flow passes every layer between the faces). A pack value "
+                  "includes the looser layers along the platens and walls. One basis for every stage "
                   "of a run: \"pack\" throughout when the core box is too small at any stage (the most "
                   "compacted one), so that the stages compare.",
     "seating_stress_pa": "The scene's response.seating_stress_pa (default 200 psi = 1.379 MPa, demdeck's "
@@ -370,13 +372,15 @@ def core_box(geo: CellGeometry, lower_m: float, upper_m: float, largest_diameter
 
 
 def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometry, servo_position_m: float,
-               with_core: bool = True) -> dict:
+               with_core: bool = True, flow: str = "core") -> dict:
     """Pack quantities of one snapshot: `particles` with id x y z radius, `contacts` with id1 id2 fn (the
     normal force magnitude). Returns particles, gap, solid fractions, coordination, rattlers, forces,
     d50, the core box, its narrowest side in largest diameters (`core_size_diameters`), the Sauter
     diameter (of the core box's grains; without a core box, of every grain: `flow_basis` "pack") and
     `flow_box`, the box the flow quantities come from (the core box, or else the whole cell). `with_core` False:
-    no core box even where this snapshot has room for one (the run's other stages have none)."""
+    no core box even where this snapshot has room for one (the run's other stages have none). `flow` "pack"
+    (`[response] flow_basis`): the flow quantities come from the whole cell even where there is a core box,
+    whose columns are still measured."""
     i = geo.axis
     ids = particles["id"].to_numpy(dtype=np.int64)
     xyz = particles[["x", "y", "z"]].to_numpy(dtype=float)
@@ -412,8 +416,6 @@ def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometr
     core, sauter = math.nan, math.nan
     box = core_box(geo, lower, upper, 2.0 * float(r.max())) if n and with_core else None
     size = min(core_sides_diameters(geo, lower, upper, 2.0 * float(r.max()))) if n else math.nan
-    if box is None and n:
-        sauter = sauter_diameter_m(2.0 * r, r ** 3)   # every grain by its volume
     if box is not None:
         lo, hi = box
         # each grain's volume inside the box (spheres clipped at its faces); the core's Sauter diameter
@@ -423,14 +425,17 @@ def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometr
                            for c, rr in zip(xyz, r)])
         core = float(inside.sum()) / math.prod(h - l if math.isfinite(h - l) else geo.box_hi[j] - geo.box_lo[j]
                                                for j, (l, h) in enumerate(zip(lo, hi)))
-        if inside.sum() > 0:
+        if inside.sum() > 0 and flow == "core":
             sauter = sauter_diameter_m(2.0 * r, inside)
+    on_core = box is not None and flow == "core"
+    if not on_core and n:
+        sauter = sauter_diameter_m(2.0 * r, r ** 3)   # every grain by its volume
     dia = 2.0 * r
     d50 = mass_median_diameter_m(dia, dia ** 3)
     # the box the flow quantities come from: the core box, or the whole cell between the platens and walls
-    flow_box = box if box is not None or not n else _core_region(geo, lower, upper, 0.0)
+    flow_box = box if on_core or not n else _core_region(geo, lower, upper, 0.0)
     return dict(particles=n, gap_m=gap, core_box=box, flow_box=flow_box, core_size_diameters=size,
-                flow_basis="core" if box is not None else "pack",
+                flow_basis="core" if on_core else "pack",
                 solid_fraction=pack_solid_fraction(vol, geo.area_m2, gap),
                 solid_fraction_core=core, coordination_number=z,
                 rattler_fraction=float((~loaded).mean()) if n else math.nan,
@@ -581,7 +586,7 @@ def response_table(run_dir: str | os.PathLike | RunDir, table: pd.DataFrame | No
     core = all(core_box(geo, *sorted((geo.fixed_position_m, pos)), 2.0 * float(parts["radius"].max())) is not None
                for _, _, parts, _, pos in stages if len(parts))
     for sd, end, parts, cons, servo_pos in stages:
-        pack = stage_pack(parts, cons, geo, servo_pos, with_core=core)
+        pack = stage_pack(parts, cons, geo, servo_pos, with_core=core, flow=scene.response.flow_basis)
         fines = math.nan
         if manifest.breakage is not None:   # the fines lumped out of the simulation are in the pack still
             pack, fines = with_lumped(pack, 2.0 * parts["radius"], manifest.breakage.fines_below_m,
@@ -720,7 +725,9 @@ def core_too_small_sentence(response: pd.DataFrame, label: str) -> str | None:
     when every settled row has a core box (or the table predates flow_basis)."""
     if not len(response) or "flow_basis" not in response.columns:
         return None
-    small = response[response["settled"].astype(bool) & (response["flow_basis"] == "pack")]
+    # a pack basis by choice ([response] flow_basis = "pack") has its core columns
+    small = response[response["settled"].astype(bool) & (response["flow_basis"] == "pack")
+                     & response["porosity_core"].isna()]
     if not len(small):
         return None
     names = ", ".join(str(v) for v in dict.fromkeys(small[label]))

@@ -536,6 +536,12 @@ class ResponseSpec(Model):
     #: core box (products/permeability.py; permeability_pore_m2, conductivity_pore_md_ft, beta_1_per_m)
     permeability: Annotated[Literal["kozeny_carman", "pore_scale"],
                             Field(exclude_if=lambda v: v == "kozeny_carman")] = "kozeny_carman"
+    #: what permeability_m2, pack_width_m and conductivity_md_ft come from (response.csv flow_basis): "core"
+    #: (the core box's porosity and Sauter diameter, away from the platens' and walls' looser layers; the
+    #: whole cell where a stage has no room for a core box) or "pack" (the whole cell between the platens,
+    #: every layer: what a conductivity cell measures, its flow passing the whole width between the faces,
+    #: ISO 13503-5; the lab's conductivity protocol sets it, docs/lab.md "The flow basis")
+    flow_basis: Annotated[Literal["core", "pack"], Field(exclude_if=lambda v: v == "core")] = "core"
     #: the absolute stress at which the pack counts as seated: the strain's origin (DEFAULT_SEATING_STRESS_PA,
     #: 200 psi), the same whatever stress a staircase starts at, so strains compare across studies
     seating_stress_pa: Annotated[float, _bounded(0.0, 1e9, "Pa", lo_open=True),
