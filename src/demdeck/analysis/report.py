@@ -1153,7 +1153,8 @@ def write_report(target: str | Path, *, paraview: bool = True, fraction: float =
         sections.append(("p", "Porosity in the core box (two grain diameters from every wall and platen) at "
                               "the end of each loading stage; conductivity = Kozeny–Carman permeability "
                               "(Sauter mean diameter, core porosity; the whole cell's where the core box is too "
-                              "small) × pack width at 2 lb/ft² of proppant, in "
+                              "small or the scene reads the whole gap, flow_basis \"pack\" in response.csv, as "
+                              "the lab's conductivity protocol does) × pack width at 2 lb/ft² of proppant, in "
                               "md·ft (formulas and sources: the README). "
                          + ("Cells: mean ± sample standard deviation over the replicates whose stage "
                             "settled. " if replicated else "")
