@@ -16,7 +16,11 @@ from demdeck.lab import compare as lab
 AXES = {"conductivity_md_ft": ("conductivity, md·ft", True), "permeability_darcy": ("permeability, darcy", True),
         "fines_fraction": ("fines, mass fraction", False),
         "conductivity_pore_md_ft": ("conductivity (pore-scale), md·ft", True),
-        "permeability_pore_darcy": ("permeability (pore-scale), darcy", True)}
+        "permeability_pore_darcy": ("permeability (pore-scale), darcy", True),
+        lab.WIDTH_QUANTITY: ("pack width, mm", False)}
+#: what a figure's caption adds for a lab value that is derived from the sheet's rows, not one of them
+DERIVED = {lab.WIDTH_QUANTITY: "; the lab's width is the sheet's conductivity over its permeability at each stress "
+                               "(1 md·ft per darcy = 0.3048 mm), with the rounding of both"}
 
 
 def lab_sections(lab_dir: Path, fig_dir: Path) -> list[tuple[str, str, object]]:
@@ -42,7 +46,7 @@ def lab_sections(lab_dir: Path, fig_dir: Path) -> list[tuple[str, str, object]]:
             path = fig_dir / f"lab_{quantity}.png"
             _figure(part, label, log, f"{name}\n{meta['test']} test: the lab against demdeck", path)
             sections.append(("fig", f"{label} against closure stress: the lab's values (black) and demdeck's "
-                                    f"(mean ± sd over the replicates)", path))
+                                    f"(mean ± sd over the replicates){DERIVED.get(quantity, '')}", path))
     k = df[df["quantity"] == "k_value_psi"]
     if len(k):
         r = k.iloc[0]

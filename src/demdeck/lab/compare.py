@@ -17,7 +17,11 @@ before breakage.max_rounds; a case whose servo did not settle or whose pack drif
 case.json, sweep/cases.py): ``demdeck_value`` their mean, ``demdeck_sd`` their sample standard deviation (blank with one
 replicate), ``ratio`` = demdeck_value / lab_value. Conductivity and permeability come from the conductivity
 test (Kozeny-Carman; with response.permeability = "pore_scale" also the pore-scale solve's, as the extra
-quantities ``conductivity_pore_md_ft`` and ``permeability_pore_darcy`` against the same lab values), fines fractions and the K-value from the crush test. A lab value demdeck's staircase does not reach
+quantities ``conductivity_pore_md_ft`` and ``permeability_pore_darcy`` against the same lab values), fines fractions and the K-value from the crush test. Where a sheet gives both the conductivity and the
+permeability at a stress, their quotient is the width of its pack (conductivity = permeability x width), and
+a row ``pack_width_mm`` holds it against response.csv's ``pack_width_m``: a derived lab value, not one of
+the data set's rows, carrying the rounding of the two it comes from (:func:`lab_widths_mm`); it splits a
+conductivity ratio into its width and its permeability. A lab value demdeck's staircase does not reach
 (above MAX_CONDUCTIVITY_PSI, or a stage that did not settle or drifted) keeps its row with blank demdeck cells;
 `Comparison.left_out` names the stages left out.
 """
@@ -37,6 +41,9 @@ TESTS = ("conductivity", "crush")
 #: the lab quantities each test answers
 TEST_QUANTITIES = {"conductivity": ("conductivity_md_ft", "permeability_darcy"),
                    "crush": ("fines_fraction", "k_value_psi")}
+#: the pack width a sheet's conductivity and permeability at one stress imply (lab_widths_mm), held against
+#: response.csv's pack_width_m in mm
+WIDTH_QUANTITY = "pack_width_mm"
 #: with response.permeability = "pore_scale": a second demdeck value of a lab quantity, its own quantity name,
 #: held against the same lab value (the lab row repeated; lab_comparison.csv's columns unchanged)
 PORE_QUANTITIES = {"conductivity_md_ft": "conductivity_pore_md_ft", "permeability_darcy": "permeability_pore_darcy"}
@@ -336,6 +343,15 @@ def compare(lab_dir: str | Path) -> Comparison:
                          "closure_stress_psi": r.closure_stress_psi, "lab_value": float(r.value),
                          "demdeck_value": mean, "demdeck_sd": sd, "n_replicates": n,
                          "ratio": mean / float(r.value) if n and float(r.value) else math.nan})
+    if meta["test"] == "conductivity":
+        for psi, width in lab_widths_mm(_test_rows(info, "conductivity")).items():
+            values = _demdeck_values(settled, "pack_width_m", psi) * 1e3
+            n = len(values)
+            mean = float(values.mean()) if n else math.nan
+            rows.append({"product": info["product"], "test": "conductivity", "quantity": WIDTH_QUANTITY,
+                         "closure_stress_psi": psi, "lab_value": width, "demdeck_value": mean,
+                         "demdeck_sd": float(values.std(ddof=1)) if n > 1 else math.nan, "n_replicates": n,
+                         "ratio": mean / width if n else math.nan})
     df = pd.DataFrame(rows, columns=COMPARISON_COLUMNS)
     atomic_write(lab_dir / COMPARISON, lambda tmp: df.to_csv(tmp, index=False))
     conc = settled.get("pack_areal_concentration_kg_m2", pd.Series(dtype=float))
@@ -344,6 +360,17 @@ def compare(lab_dir: str | Path) -> Comparison:
                       tuple(f"case {cid}: {why}" for cid, (_, why) in left_out.items()),
                       tuple(meta.get("overrides", ())), _names(meta.get("calibration")), bool(meta.get("crushing")),
                       _replicates_kept(settled) if meta["test"] == "conductivity" else ())
+
+
+def lab_widths_mm(rows: pd.DataFrame) -> dict[float, float]:
+    """{closure stress psi: the pack width in mm} wherever the lab rows `rows` (the data set's columns) give a
+    product's conductivity (md.ft) and permeability (darcy) at the same stress: w = conductivity /
+    permeability, 1 md.ft per darcy being 1e-3 ft = 0.3048 mm. Both are the sheet's rounded values, so the
+    width carries their rounding (e.g. 15 darcy read to the nearest 5: up to 17 %)."""
+    at = {q: {float(p): float(v) for p, v in zip(g["closure_stress_psi"], g["value"])}
+          for q, g in rows.groupby("quantity")}
+    cond, perm = at.get("conductivity_md_ft", {}), at.get("permeability_darcy", {})
+    return {p: cond[p] / perm[p] * 0.3048 for p in sorted(cond) if perm.get(p, 0) > 0}
 
 
 def kept_fraction(table: pd.DataFrame, column: str) -> float:
