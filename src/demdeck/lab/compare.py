@@ -210,7 +210,7 @@ def calibration_size_warnings(calibration: str | tuple[str, ...] | None, lateral
         if fitted is not None and fitted != lateral_grains:
             out.append(f"the calibrated set {name} was fitted on a cell {fitted} Sauter diameters across and this "
                        f"run's is {lateral_grains}: its values are effective ones of that cell, and how much they "
-                       f"move with the width is measured in docs/lab.md \"The cell's width\"; hold it against "
+                       f"move with the width is measured in docs/lab.md \"The flow basis\"; hold it against "
                        f"the lab at {fitted} across")
     return out
 
