@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from conftest import requires_liggghts, run_cli
-from demdeck.lab.compare import WIDTH_QUANTITY, lab_widths_mm
+from demdeck.lab.compare import WIDTH_QUANTITY, compare, lab_widths_mm
 from demdeck.rundir.names import RESPONSE_CSV
 
 BAUXITE = "CARBOHSP 30/50 (bauxite)"
@@ -51,5 +51,12 @@ def test_a_bauxite_lab_run_holds_its_pack_width_against_the_sheets(tmp_path):
         # conductivity = permeability x width on both sides, in md.ft, darcy and mm
         assert cond.loc[psi, "demdeck_value"] == pytest.approx(
             perm.loc[psi, "demdeck_value"] * row.demdeck_value / 0.3048, rel=1e-9)
+    # the kept fraction split into its two factors, each the ratio of the means at 6000 and 2000 psi
+    text = compare(out).kept_text()
+    (w, wl), (k, kl) = [[t.loc[6000, c] / t.loc[2000, c] for c in ("demdeck_value", "lab_value")]
+                        for t in (width, perm)]
+    assert (f"; of it, the width kept {w:.3f} (the lab's {wl:.3f}) and the permeability {k:.3f} (the lab's "
+            f"{kl:.3f}), ratios of the means") in text
     assert run_cli("report", out).returncode == 0
+    assert "of it, the width kept" in (out / "report" / "report.md").read_text()
     assert (out / "report" / "figures" / f"lab_{WIDTH_QUANTITY}.png").stat().st_size > 10_000

@@ -118,7 +118,14 @@ class Comparison:
             se = (f" ± {pd.Series(self.kept).std(ddof=1) / math.sqrt(n):.2g} (standard error of {n} replicates)"
                   if n > 1 else " (one replicate)")
             ours = f"demdeck {mean:.3f}{se}"
-        return f"conductivity kept from {KEPT_FROM_PSI:.0f} to {KEPT_TO_PSI:.0f} psi: {ours}, the lab {lab:.3f}"
+        split = {q: (kept_fraction(self.table, "demdeck_value", q), kept_fraction(self.table, "lab_value", q))
+                 for q in (WIDTH_QUANTITY, "permeability_darcy")}
+        parts = ("" if not all(math.isfinite(v) for pair in split.values() for v in pair) else
+                 f"; of it, the width kept {split[WIDTH_QUANTITY][0]:.3f} (the lab's {split[WIDTH_QUANTITY][1]:.3f}) "
+                 f"and the permeability {split['permeability_darcy'][0]:.3f} (the lab's "
+                 f"{split['permeability_darcy'][1]:.3f}), ratios of the means")
+        return (f"conductivity kept from {KEPT_FROM_PSI:.0f} to {KEPT_TO_PSI:.0f} psi: {ours}, the lab {lab:.3f}"
+                + parts)
 
     def concentration_text(self) -> str:
         if not math.isfinite(self.concentration_kg_m2):
@@ -373,10 +380,11 @@ def lab_widths_mm(rows: pd.DataFrame) -> dict[float, float]:
     return {p: cond[p] / perm[p] * 0.3048 for p in sorted(cond) if perm.get(p, 0) > 0}
 
 
-def kept_fraction(table: pd.DataFrame, column: str) -> float:
-    """A comparison table's conductivity at KEPT_TO_PSI over KEPT_FROM_PSI in `column` (lab_value or
-    demdeck_value: the ratio of the means); NaN where either is missing."""
-    c = table[table["quantity"] == "conductivity_md_ft"].set_index("closure_stress_psi")[column]
+def kept_fraction(table: pd.DataFrame, column: str, quantity: str = "conductivity_md_ft") -> float:
+    """A comparison table's `quantity` (conductivity; or permeability, pack width) at KEPT_TO_PSI over
+    KEPT_FROM_PSI in `column` (lab_value or demdeck_value: the ratio of the means); NaN where either is
+    missing."""
+    c = table[table["quantity"] == quantity].set_index("closure_stress_psi")[column]
     if KEPT_FROM_PSI in c and KEPT_TO_PSI in c and math.isfinite(c[KEPT_FROM_PSI]) and c[KEPT_FROM_PSI]:
         return float(c[KEPT_TO_PSI] / c[KEPT_FROM_PSI])
     return math.nan
