@@ -49,6 +49,20 @@ def test_estimate_states_the_solve_seconds_only_with_pore_scale():
     assert predicted_pore_seconds(load_scene(SMOKE).scene) is None
 
 
+def test_the_estimate_solves_the_whole_gap_where_the_scene_reads_it():
+    """`[response] flow_basis = "pack"` (the lab conductivity protocol's) solves the whole cell, not the core
+    box: the predicted seconds grow by the cell's volume over the core's (periodic sides: the height only)."""
+    from demdeck.lab.protocols import conductivity_scene
+
+    scene = conductivity_scene("ceramic_bauxite", "30/50", [2000, 4000], lateral_grains=8).scene
+    assert scene.response.flow_basis == "pack"
+    pore = scene.response.model_copy(update={"permeability": "pore_scale"})
+    gap = predicted_pore_seconds(scene.model_copy(update={"response": pore}))
+    core = predicted_pore_seconds(scene.model_copy(update={"response": pore.model_copy(update={"flow_basis": "core"})}))
+    # a pack of about 11 largest diameters, less 2 from each platen for the core box
+    assert core > 0 and 1.4 < gap / core < 2.5
+
+
 # ---------------------------------------------------------------- the core box's Sauter diameter
 def _geometry() -> CellGeometry:
     """A 4 mm square cell loaded along z between platens at 0 and 4 mm, side planes at +-2 mm."""

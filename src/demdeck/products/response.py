@@ -478,9 +478,10 @@ PORE_SCALE_SOLID_FRACTION = 0.6
 def predicted_pore_seconds(scene: Scene) -> float | None:
     """Predicted CPU seconds of one stage's pore-scale solve (response.permeability = "pore_scale"), None
     without one: the core box of the scene's grains packed at PORE_SCALE_SOLID_FRACTION between the platens
-    (lateral bounds: the insertion box; the whole cell where the core box would be too small), voxels of a
-    PORE_SCALE_RESOLUTION-th of the Sauter diameter, twice the fluid voxels for the mirrored closed flow
-    axis, PORE_SCALE_STEPS steps at PORE_SCALE_S_PER_VOXEL_STEP. A simple model of the measured costs."""
+    (lateral bounds: the insertion box; the whole cell where the core box would be too small or the scene
+    reads the whole gap, `[response] flow_basis = "pack"`), voxels of a PORE_SCALE_RESOLUTION-th of the Sauter
+    diameter, twice the fluid voxels for the mirrored closed flow axis, PORE_SCALE_STEPS steps at
+    PORE_SCALE_S_PER_VOXEL_STEP. A simple model of the measured costs."""
     if scene.response.permeability != "pore_scale" or scene.walls.servo is None:
         return None
     lo, hi = runplan.insertion_box(scene)
@@ -490,8 +491,8 @@ def predicted_pore_seconds(scene: Scene) -> float | None:
     m = CORE_MARGIN_DIAMETERS * max(scene.particles.diameters_m)
     sides = [(height if j == i else hi[j] - lo[j]) - (0.0 if AXES[j] in scene.domain.periodic and j != i else 2 * m)
              for j in range(3)]
-    if min(sides) < CORE_MIN_DIAMETERS * max(scene.particles.diameters_m):   # the whole cell
-        sides = [height if j == i else hi[j] - lo[j] for j in range(3)]
+    if min(sides) < CORE_MIN_DIAMETERS * max(scene.particles.diameters_m) or scene.response.flow_basis == "pack":
+        sides = [height if j == i else hi[j] - lo[j] for j in range(3)]   # the whole cell
     flow = next(a for j, a in enumerate(AXES) if j != i)
     h = scene.particles.sauter_diameter_m / PORE_SCALE_RESOLUTION
     fluid = math.prod(s / h for s in sides) * (1.0 - PORE_SCALE_SOLID_FRACTION) * (1 if flow in scene.domain.periodic else 2)
