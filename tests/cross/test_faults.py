@@ -107,7 +107,9 @@ def salvaged_steps(out: Path) -> set[int]:
 def assert_rows_match_reference(partial: pd.DataFrame, reference: pd.DataFrame, missing_ok=False) -> None:
     """Every row of a partial table equals the same (step, wall) row of the undisturbed run. A value may
     also be missing (NaN), never different: with `missing_ok` True anywhere (dumps a full disk never let
-    the engine write), or in the rows of the steps `missing_ok` lists (dumps the kill cut, set aside)."""
+    the engine write), or in the rows of the steps `missing_ok` lists (dumps the kill cut, set aside) and
+    of the partial table's last step (a kill between two walls' dumps of one step leaves one written and
+    the other never begun: nothing to set aside; seen once in CI, mesh_lower_20000.vtk without its upper)."""
     assert len(partial) > 0
     key = ["step", "wall"]
     ref = reference.set_index(key)
@@ -121,7 +123,8 @@ def assert_rows_match_reference(partial: pd.DataFrame, reference: pd.DataFrame, 
             if isinstance(missing_ok, bool):
                 may_miss = np.full(len(x), missing_ok)
             else:
-                may_miss = got.index.get_level_values("step").isin(list(missing_ok))
+                steps = got.index.get_level_values("step")
+                may_miss = steps.isin([*missing_ok, steps.max()])
             same = (x == y) | (np.isnan(x) & np.isnan(y)) | (may_miss & np.isnan(x))
             assert same.all(), (col, got.index[~same][:5].tolist())
         else:
