@@ -339,26 +339,16 @@ def compare(lab_dir: str | Path) -> Comparison:
         raise DemError(f"{lab_dir}: no finished lab runs to compare ({exc})") from None
     settled = response[response["answer"]] if len(response) else response
     pore = "conductivity_pore_md_ft" in settled and settled["conductivity_pore_md_ft"].notna().any()
+    lab_rows = _test_rows(info, meta["test"])
     rows = []
-    for r in _test_rows(info, meta["test"]).itertuples(index=False):
+    for r in lab_rows.itertuples(index=False):
         for quantity in [r.quantity] + ([PORE_QUANTITIES[r.quantity]] if pore and r.quantity in PORE_QUANTITIES else []):
-            values = _demdeck_values(settled, quantity, r.closure_stress_psi)
-            n = len(values)
-            mean = float(values.mean()) if n else math.nan
-            sd = float(values.std(ddof=1)) if n > 1 else math.nan
-            rows.append({"product": info["product"], "test": meta["test"], "quantity": quantity,
-                         "closure_stress_psi": r.closure_stress_psi, "lab_value": float(r.value),
-                         "demdeck_value": mean, "demdeck_sd": sd, "n_replicates": n,
-                         "ratio": mean / float(r.value) if n and float(r.value) else math.nan})
+            rows.append(_row(info["product"], meta["test"], quantity, r.closure_stress_psi, float(r.value),
+                             _demdeck_values(settled, quantity, r.closure_stress_psi)))
     if meta["test"] == "conductivity":
-        for psi, width in lab_widths_mm(_test_rows(info, "conductivity")).items():
-            values = _demdeck_values(settled, "pack_width_m", psi) * 1e3
-            n = len(values)
-            mean = float(values.mean()) if n else math.nan
-            rows.append({"product": info["product"], "test": "conductivity", "quantity": WIDTH_QUANTITY,
-                         "closure_stress_psi": psi, "lab_value": width, "demdeck_value": mean,
-                         "demdeck_sd": float(values.std(ddof=1)) if n > 1 else math.nan, "n_replicates": n,
-                         "ratio": mean / width if n else math.nan})
+        for psi, width in lab_widths_mm(lab_rows).items():
+            rows.append(_row(info["product"], "conductivity", WIDTH_QUANTITY, psi, width,
+                             _demdeck_values(settled, "pack_width_m", psi) * 1e3))
     df = pd.DataFrame(rows, columns=COMPARISON_COLUMNS)
     atomic_write(lab_dir / COMPARISON, lambda tmp: df.to_csv(tmp, index=False))
     conc = settled.get("pack_areal_concentration_kg_m2", pd.Series(dtype=float))
@@ -369,6 +359,15 @@ def compare(lab_dir: str | Path) -> Comparison:
                       _replicates_kept(settled) if meta["test"] == "conductivity" else ())
 
 
+def _row(product_name: str, test: str, quantity: str, psi: float, lab_value: float, values: pd.Series) -> dict:
+    """One row of lab_comparison.csv (COMPARISON_COLUMNS): the replicates' `values` at `psi` against the lab's."""
+    n = len(values)
+    mean = float(values.mean()) if n else math.nan
+    return {"product": product_name, "test": test, "quantity": quantity, "closure_stress_psi": psi,
+            "lab_value": lab_value, "demdeck_value": mean, "demdeck_sd": float(values.std(ddof=1)) if n > 1 else math.nan,
+            "n_replicates": n, "ratio": mean / lab_value if n and lab_value else math.nan}
+
+
 def lab_widths_mm(rows: pd.DataFrame) -> dict[float, float]:
     """{closure stress psi: the pack width in mm} wherever the lab rows `rows` (the data set's columns) give a
     product's conductivity (md.ft) and permeability (darcy) at the same stress: w = conductivity /
@@ -377,7 +376,10 @@ def lab_widths_mm(rows: pd.DataFrame) -> dict[float, float]:
     at = {q: {float(p): float(v) for p, v in zip(g["closure_stress_psi"], g["value"])}
           for q, g in rows.groupby("quantity")}
     cond, perm = at.get("conductivity_md_ft", {}), at.get("permeability_darcy", {})
-    return {p: cond[p] / perm[p] * 0.3048 for p in sorted(cond) if perm.get(p, 0) > 0}
+    from demdeck.physics import FOOT_M
+
+    # md.ft / (1000 md per darcy x darcy) = ft, x FOOT_M = m, x 1e3 = mm
+    return {p: cond[p] / (1e3 * perm[p]) * FOOT_M * 1e3 for p in sorted(cond) if perm.get(p, 0) > 0}
 
 
 def kept_fraction(table: pd.DataFrame, column: str, quantity: str = "conductivity_md_ft") -> float:

@@ -425,10 +425,10 @@ def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometr
                            for c, rr in zip(xyz, r)])
         core = float(inside.sum()) / math.prod(h - l if math.isfinite(h - l) else geo.box_hi[j] - geo.box_lo[j]
                                                for j, (l, h) in enumerate(zip(lo, hi)))
-        if inside.sum() > 0 and flow == "core":
-            sauter = sauter_diameter_m(2.0 * r, inside)
     on_core = box is not None and flow == "core"
-    if not on_core and n:
+    if on_core and inside.sum() > 0:
+        sauter = sauter_diameter_m(2.0 * r, inside)
+    elif not on_core and n:
         sauter = sauter_diameter_m(2.0 * r, r ** 3)   # every grain by its volume
     dia = 2.0 * r
     d50 = mass_median_diameter_m(dia, dia ** 3)
