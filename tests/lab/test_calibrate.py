@@ -14,6 +14,8 @@ from demdeck.errors import DemError
 from demdeck.lab import calibrate, data
 
 CAL = "CARBO lightweight ceramic 40/70 (lightweight)"
+LIGHT_20_40 = "CARBO lightweight ceramic 20/40 (lightweight)"
+LIGHT_30_50 = "CARBO lightweight ceramic 30/50 (lightweight)"
 
 
 def test_a_fit_reads_only_its_calibration_products_calibration_rows(monkeypatch):
@@ -80,8 +82,8 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
     # two parameters named out of PARAMETERS' order: each candidate still finds its own case (a fit once scored
     # every candidate FAILED_OBJECTIVE, its key tuple in the other order)
     # every candidate at two insertion seeds, scored on their mean
-    proc = run_cli("lab", "calibrate", "--product", CAL, "--params", "youngs_modulus_pa,friction", "--budget", "2",
-                   "--lateral-grains", "2", "--replicates", "2", "--out", out, "--no-progress")
+    proc = run_cli("lab", "calibrate", "--product", LIGHT_20_40, "--params", "youngs_modulus_pa,friction", "--budget", "2",
+                   "--lateral-grains", "3", "--replicates", "2", "--out", out, "--no-progress")
     assert proc.returncode == 0, proc.stderr
     result = json.loads((out / "calibration.json").read_text())
     evals = [e for g in result["history"] for e in g["evaluations"]]
@@ -113,8 +115,6 @@ def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_p
 
 
 # ---------------------------------------------------------------- the crush test's fit over grades
-LIGHT_20_40 = "CARBO lightweight ceramic 20/40 (lightweight)"
-LIGHT_30_50 = "CARBO lightweight ceramic 30/50 (lightweight)"
 
 
 def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_together():

@@ -2,7 +2,8 @@
 "unsettled", sweep/cases.py) is left out of the lab comparison, and a calibration candidate with one scores
 FAILED_OBJECTIVE like a failed case, named in calibration.json's history and in the log; the sweep's
 response_stats counts it as unsettled (sweep.collect's `answer` column, the one rule of all three). The drift is the real creep test of products/response.py run on real
-runs' tables with its limits lowered to zero, so that every held stage of the chosen case drifts."""
+runs' tables with its limits lowered to zero and every row counted as held, so that every stage of the chosen
+case drifts."""
 
 from __future__ import annotations
 
@@ -19,15 +20,18 @@ from demdeck.rundir.names import RESPONSE_CSV, SCENE
 from demdeck.rundir.result import read_result
 
 CERAMIC = "CARBO lightweight ceramic 30/50 (lightweight)"
-CAL = "CARBO lightweight ceramic 40/70 (lightweight)"
+#: a calibration product with conductivity rows; its 20/40 grains take half the steps and grains of its 40/70
+CAL = "CARBO lightweight ceramic 20/40 (lightweight)"
 pytestmark = [requires_liggghts, pytest.mark.engine]
 
 
 def _drift(case_dir, monkeypatch) -> list[str]:
-    """Rewrite a real case's response with stage_creep's limits at zero: each stage held for 3 rows or more
-    now drifts, as one past its stable time step does (docs/timestep.md). Returns those stages."""
+    """Rewrite a real case's response with stage_creep's limits at zero and every row counted as held: each
+    stage of 3 rows or more now drifts, as one past its stable time step does (docs/timestep.md). Returns
+    those stages."""
     with monkeypatch.context() as m:
         m.setattr(response, "CREEP_STRAIN_LIMIT", -1.0)
+        m.setattr(response, "CREEP_HELD_TOLERANCE", float("inf"))   # every row held, a small pack's too
         m.setattr(response, "CREEP_PERSISTENCE", -float("inf"))
         response.write_response(case_dir)
     stages = read_result(case_dir).response.unstable_stages
