@@ -13,6 +13,7 @@ import pytest
 from conftest import requires_liggghts, run_cli
 from demdeck.lab.compare import COMPARISON_COLUMNS, PORE_QUANTITIES, compare
 from demdeck.physics import DARCY_M2
+from demdeck.products import response
 from demdeck.products.response import write_response
 from demdeck.rundir.names import RESPONSE_CSV, SCENE
 
@@ -20,7 +21,10 @@ CERAMIC = "CARBO lightweight ceramic 30/50 (lightweight)"
 pytestmark = [requires_liggghts, pytest.mark.engine]
 
 
-def test_pore_scale_rows_beside_the_kozeny_carman_rows(tmp_path):
+def test_pore_scale_rows_beside_the_kozeny_carman_rows(tmp_path, monkeypatch):
+    # the rows, not the solve's accuracy, are under test: 6 voxels a diameter, a fifth of the default's voxels
+    # (the solve on the whole gap took 29 s of this test's 57 on a 2-core AMD EPYC)
+    monkeypatch.setattr(response, "PORE_SCALE_RESOLUTION", 6.0)
     out = tmp_path / "ceramic"
     run_cli("lab", "run", "conductivity", "--product", CERAMIC, "--lateral-grains", "3", "--out", out,
             "--no-progress", check=True)

@@ -1,10 +1,13 @@
 """response.permeability = "pore_scale": the pore-scale columns of response.csv, blank by default; the
-Kozeny-Carman estimate from the core box's own grains (Sauter diameter in the core, fines included)."""
+Kozeny-Carman estimate from the core box's own grains (Sauter diameter in the core, fines included); the
+report draws the pore-scale conductivity beside Kozeny-Carman's against closure stress when response.csv
+has it, and only then (on the same real smoke run)."""
 
 from __future__ import annotations
 
 import json
 import math
+import shutil
 
 import numpy as np
 import pandas as pd
@@ -112,8 +115,6 @@ def test_sauter_diameter_is_over_the_core_box_grains_fines_included_clipped_at_i
 # ---------------------------------------------------------------- a real run
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    import shutil
-
     if shutil.which("liggghts") is None:
         pytest.skip("LIGGGHTS is not installed")
     out = tmp_path_factory.mktemp("pore") / "run"
@@ -155,3 +156,23 @@ def test_the_default_leaves_the_pore_columns_blank_and_the_rest_unchanged(smoke_
     assert default[PORE_COLUMNS].isna().all().all()
     rest = [c for c in default.columns if c not in PORE_COLUMNS]
     pd.testing.assert_frame_equal(default[rest].reset_index(drop=True), pore[rest], check_dtype=False)
+
+
+@requires_liggghts
+def test_the_conductivity_figure_has_the_pore_scale_line_when_the_column_has_values(smoke_run, tmp_path):
+    run, blank = tmp_path / "pore", tmp_path / "blank"
+    shutil.copytree(smoke_run, run)
+    assert pd.read_parquet(run / "response.parquet")["conductivity_pore_md_ft"].notna().all()
+    shutil.copytree(smoke_run, blank)
+    resp = pd.read_parquet(blank / "response.parquet")
+    resp["conductivity_pore_md_ft"] = np.nan
+    resp.to_parquet(blank / "response.parquet", index=False)
+    for d in (run, blank):
+        run_cli("report", d, "--no-paraview", check=True)
+    with_pore = (run / "report" / "report.md").read_text()
+    without = (blank / "report" / "report.md").read_text()
+    assert "triangles: pore-scale" in with_pore and "triangles: pore-scale" not in without
+    figure = "conductivity_md_ft_vs_stress.png"
+    a = (run / "report" / "figures" / figure).read_bytes()
+    b = (blank / "report" / "figures" / figure).read_bytes()
+    assert a != b and len(a) > 10_000
