@@ -200,7 +200,9 @@ def test_a_crushing_run_is_replaceable(tmp_path):
     from conftest import DATA
 
     out = tmp_path / "run"
-    run_cli("run", DATA / "crush_pack.toml", "--out", out, "--quiet", check=True)
+    # one crush round a stage writes every kind of file the crush loop writes (its ten rounds cost 3x the time)
+    run_cli("run", DATA / "crush_pack.toml", "--out", out, "--quiet", "--set", "breakage.max_rounds=1", check=True)
+    assert (out / "breakage.csv").is_file() and list((out / "post" / "breakage").glob("load_6000psi_r0*"))
     check_replaceable(out, "run", run_dir_entries(out))
 
 
