@@ -214,13 +214,16 @@ def test_a_scene_without_breakage_renders_as_before(tmp_path):
 @requires_liggghts
 def test_liggghts_crushes_on_two_ranks(tmp_path):
     """The crush loop on 2 ranks of the LIGGGHTS library under OpenMPI: rank 0 decides, every rank reads the
-    round's commands through the engine; the child finalises MPI, so mpirun calls the run a success."""
+    round's commands through the engine; the child finalises MPI, so mpirun calls the run a success. One
+    round a stage: four crush checks on 2 ranks, the last among the fragments of those before (the ten rounds
+    a stage of the default cost 5x the time)."""
     out = tmp_path / "np2"
-    run_cli("run", PACK, "--out", out, "--np", "2", "--set", "breakage.max_rounds=2", check=True)
+    run_cli("run", PACK, "--out", out, "--np", "2", "--set", "breakage.max_rounds=1", check=True)
     res = _json(out / "result.json")
     assert res["status"] == "completed" and res["np"] == 2
     summary = _json(out / "breakage.json")
     assert abs(summary["mass_relative_change"]) <= 1e-12
     log = pd.read_csv(out / "breakage.csv")
+    assert int(log["crushed"].sum()) > 0
     assert sum(s["crushed"] for s in summary["stages"].values()) == int(log["crushed"].sum())
     assert summary["grains_last"] - summary["grains_first"] == int(log["fragments"].sum() - log["crushed"].sum())
