@@ -215,8 +215,7 @@ def test_a_scene_without_breakage_renders_as_before(tmp_path):
 def test_liggghts_crushes_on_two_ranks(tmp_path):
     """The crush loop on 2 ranks of the LIGGGHTS library under OpenMPI: rank 0 decides, every rank reads the
     round's commands through the engine; the child finalises MPI, so mpirun calls the run a success. One
-    round a stage: four crush checks on 2 ranks, the last among the fragments of those before (the ten rounds
-    a stage of the default cost 5x the time)."""
+    round a stage: four crush checks on 2 ranks, the last among the fragments of those before."""
     out = tmp_path / "np2"
     run_cli("run", PACK, "--out", out, "--np", "2", "--set", "breakage.max_rounds=1", check=True)
     res = _json(out / "result.json")
