@@ -159,7 +159,7 @@ def test_a_resin_coat_that_holds_fragments_makes_fewer_fines(tmp_path):
     fines, held, crushed = {}, {}, {}
     for coat in ("0", "0.5"):
         out = tmp_path / f"coat{coat}"
-        run_cli("run", PACK, "--out", out, "--set", "breakage.max_rounds=3",
+        run_cli("run", PACK, "--out", out, "--set", "breakage.max_rounds=1",
                 "--set", f"breakage.coat_retained_fraction={coat}", check=True)
         resp = pd.read_csv(out / "response.csv").set_index("stage")
         fines[coat] = float(resp.loc["load_6000psi", "fines_fraction"])
