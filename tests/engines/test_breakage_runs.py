@@ -129,8 +129,10 @@ def _wall_forces_add_up(out):
 @requires_liggghts
 def test_sand_crushes_more_than_resin_coated_more_than_ceramic(tmp_path):
     """At 6000 psi, on a pack of about 380 grains: fines of sand > resin-coated > ceramic, and the sand
-    loses more of its conductivity than the ceramic (3 crush rounds a stage: the order before the cascade
-    of docs/breakage.md; with 10 it holds as well, at twice the cost). Measured with the seed's elastic set,
+    loses more of its conductivity than the ceramic (one crush round a stage: the order before the cascade
+    of docs/breakage.md; on a 2-core AMD EPYC, 2026-12-25, fines 3.9 / 0.72 / 0 % and kept 0.66 / 0.77 /
+    0.95; with 3 rounds 6.1 / 1.5 / 0 % and 0.54 / 0.67 / 0.95 at 1.4x the CPU time; with 10 the order
+    holds as well, at twice the cost of 3). Measured with the seed's elastic set,
     which it keeps (docs/materials.md): with the sourced classes the resin-coated grain is no longer 2.3x
     stiffer than the sand, and at 3 rounds it crushed nothing (sand 0.99 %, resin-coated and ceramic 0 %). At
     0.18 T_R: the seed's sand at 6000 psi allows 0.189 T_R (docs/timestep.md)."""
@@ -140,7 +142,7 @@ def test_sand_crushes_more_than_resin_coated_more_than_ceramic(tmp_path):
     resp = {}
     for proppant in ("silica_sand", "resin_coated", "ceramic"):
         out = tmp_path / proppant
-        run_cli("run", PACK, "--out", out, "--set", f"material.proppant={proppant}", "--set", "breakage.max_rounds=3",
+        run_cli("run", PACK, "--out", out, "--set", f"material.proppant={proppant}", "--set", "breakage.max_rounds=1",
                 "--set", "material.elastic_set=seed", "--set", "timestep.rayleigh_fraction=0.18", *wide, check=True)
         resp[proppant] = pd.read_csv(out / "response.csv").set_index("stage")
         assert _json(out / "result.json")["k_value"]["bound"] in ("exact", "at_least", "below")
