@@ -17,9 +17,9 @@ from demdeck.products import permeability as perm
 from conftest import run_cli
 
 
-def _cell(phi: float, voxels: int, periodic=(True, True, True), axis="x"):
+def _cell(phi: float, voxels: int, periodic=(True, True, True), axis="x", walls=(False, False, False)):
     d = (6 * phi / math.pi) ** (1 / 3)
-    return perm.permeability([d], [[0.5, 0.5, 0.5]], [0, 0, 0], [1, 1, 1], axis, periodic, voxels * d)
+    return perm.permeability([d], [[0.5, 0.5, 0.5]], [0, 0, 0], [1, 1, 1], axis, periodic, voxels * d, walls=walls)
 
 
 def test_simple_cubic_arrays_match_zick_and_homsy_within_10_percent():
@@ -42,6 +42,33 @@ def test_closed_faces_mirror_the_cell():
     assert _cell(0.45, 16, periodic=(True, False, False)).permeability_m2 == pytest.approx(base, rel=0.02)
     assert _cell(0.45, 16, periodic=(False, True, True)).permeability_m2 == pytest.approx(base, rel=0.02)
     assert _cell(0.45, 16, axis="z").permeability_m2 == pytest.approx(base, rel=1e-4)
+
+
+def test_walls_are_no_slip_plane_poiseuille_between_two_plates():
+    """An empty channel between two no-slip walls along z, flow along x, periodic x and y: plane Poiseuille
+    flow, u(z) = g z (H - z) / (2 nu) for a gap of H voxels, k = H^2 / 12. Halfway bounce-back with TRT's
+    magic Lambda = 3/16 gives that parabola exactly at the voxel centres z = 1/2, 3/2, ..., with each wall on
+    the box's face; the flux the solve reads is their sum, whose mean of z (H - z) is H^2 / 6 + 1 / 12, so
+    k = H^2 / 12 + 1 / 24 to the solve's tolerance (walls half a voxel off would make it (H +- 1)^2 / 12
+    + 1 / 24). Free slip there would leave the flow unbounded."""
+    for h in (4, 6, 11):
+        k, steps, converged = perm.lattice_permeability(np.zeros((4, 3, h), dtype=bool), 0, (True, True, False),
+                                                        tolerance=1e-8, walls=(False, False, True))
+        assert converged and k == pytest.approx(h * h / 12.0 + 1.0 / 24.0, rel=2e-4), (h, k, steps)
+    # a simple cubic cell between walls on its z faces lets less through than cut there (free slip: the
+    # periodic answer, test_closed_faces_mirror_the_cell)
+    cut = _cell(0.45, 16, periodic=(True, True, False)).permeability_m2
+    walled = _cell(0.45, 16, periodic=(True, True, False), walls=(False, False, True)).permeability_m2
+    assert 0.0 < walled < 0.9 * cut, (walled, cut)
+
+
+@pytest.mark.parametrize("periodic, walls, axis, words", [
+    ((True, True, True), (False, False, True), "x", "z cannot be a wall axis"),
+    ((False, True, False), (True, False, False), "x", "x cannot be a wall axis"),
+])
+def test_a_wall_axis_is_a_closed_face_across_the_flow(periodic, walls, axis, words):
+    with pytest.raises(SceneError, match=words):
+        perm.permeability([0.5], [[0.5, 0.5, 0.5]], [0, 0, 0], [1, 1, 1], axis, periodic, 8, walls=walls)
 
 
 def test_random_dense_pack_within_the_kozeny_carman_constants():
@@ -102,7 +129,7 @@ def test_cli_json(tmp_path):
     for key in ("permeability_m2", "permeability_darcy", "porosity", "kozeny_carman_m2", "method", "resolution",
                 "seconds", "beta_1_per_m"):
         assert key in out, key
-    assert out["method"] == perm.METHOD and out["resolution"] == 8 and out["converged"]
+    assert out["method"] == perm.METHOD and out["resolution"] == 8 and out["converged"] and out["walls"] == []
     assert out["permeability_darcy"] == pytest.approx(out["permeability_m2"] / physics.DARCY_M2)
     a = 0.000868 / 2
     zh = 2 * a * a / (9 * 0.343 * 15.4)       # the cell is Zick & Homsy's 0.343 array
@@ -113,6 +140,8 @@ def test_cli_json(tmp_path):
     (["--box", "0", "0", "0", "-1", "1", "1"], "must exceed"),
     (["--box", "0", "0", "0", "1", "1", "1", "--resolution", "2"], "resolution must be 4 to 64"),
     (["--box", "0", "0", "0", "1", "1", "1", "--resolution", "64"], "voxels in this box"),
+    (["--box", "0", "0", "0", "1", "1", "1", "--periodic", "x,y,z", "--walls", "z"], "z cannot be a wall axis"),
+    (["--box", "0", "0", "0", "1", "1", "1", "--walls", "x"], "not the flow axis x"),
 ])
 def test_cli_refuses_bad_input(tmp_path, args, words):
     csv = tmp_path / "pos.csv"

@@ -15,7 +15,8 @@ import pytest
 
 from demdeck import physics
 from demdeck.errors import SceneError
-from demdeck.products.permeability import forchheimer_beta_1_per_m
+from demdeck.products import response
+from demdeck.products.permeability import forchheimer_beta_1_per_m, permeability
 from demdeck.products.response import (CORE_MARGIN_DIAMETERS, CORE_MIN_DIAMETERS, PORE_SCALE_RESOLUTION, CellGeometry,
                                        core_box, predicted_pore_seconds, response_table, stage_pack)
 from demdeck.rundir.names import RESPONSE_CSV, SCENE
@@ -110,6 +111,26 @@ def test_sauter_diameter_is_over_the_core_box_grains_fines_included_clipped_at_i
     assert core_box(geo, 0.0, 0.0030, 0.0004) is None and core_box(geo, 0.0, 0.00321, 0.0004) is not None
     short = stage_pack(parts, cons, geo, 0.0030)
     assert short["flow_basis"] == "pack" and short["core_size_diameters"] == pytest.approx(3.5)
+
+
+def test_the_whole_cell_is_solved_between_its_walls_a_core_box_between_cuts(monkeypatch):
+    """pore_scale on the whole cell: its platens and side planes are no-slip walls (the closed faces across
+    the flow, y and z here; the flow axis x is mirrored); on a core box, cut from inside the pack, every
+    closed face is free slip. Eight grains of 1 mm in _geometry()'s 4 mm cell, at 4 voxels a diameter."""
+    monkeypatch.setattr(response, "PORE_SCALE_RESOLUTION", 4.0)
+    geo = _geometry()
+    c = [-0.001, 0.001]
+    parts = pd.DataFrame([(k + 1, x, y, z, 0.0005) for k, (x, y, z) in
+                          enumerate((x, y, z) for x in c for y in c for z in (0.001, 0.003))],
+                         columns=["id", "x", "y", "z", "radius"])
+    box = ([-0.002, -0.002, 0.0], [0.002, 0.002, 0.004])
+    walled = response.pore_scale(parts, box, geo, whole_cell=True)
+    cut = response.pore_scale(parts, box, geo)
+    xyz, d = parts[["x", "y", "z"]].to_numpy(), 2 * parts["radius"].to_numpy()
+    for p, walls in ((walled, (False, True, True)), (cut, (False, False, False))):
+        again = permeability(d, xyz, *box, axis="x", periodic=(False, False, False), resolution=4.0, walls=walls)
+        assert p.converged and p.permeability_m2 == again.permeability_m2
+    assert 0.0 < walled.permeability_m2 < 0.8 * cut.permeability_m2
 
 
 # ---------------------------------------------------------------- a real run

@@ -11,7 +11,7 @@ from pathlib import Path
 from demdeck.errors import SceneError
 
 
-def _periodic(text: str) -> tuple[bool, bool, bool]:
+def _axes(text: str) -> tuple[bool, bool, bool]:
     axes = [a.strip() for a in text.split(",") if a.strip()]
     if not axes or any(a not in ("x", "y", "z") for a in axes):
         raise argparse.ArgumentTypeError(f"{text!r} is not a list of axes such as x,y or x,y,z")
@@ -32,7 +32,7 @@ def cmd_permeability(args) -> int:
         raise SceneError(f"positions: {args.positions} holds a value in diameter_m, x_m, y_m or z_m that is "
                          f"not a number") from None
     r = permeability(d, xyz, args.box[:3], args.box[3:], args.axis, args.periodic,
-                     DEFAULT_RESOLUTION if args.resolution is None else args.resolution)
+                     DEFAULT_RESOLUTION if args.resolution is None else args.resolution, walls=args.walls)
     out = {"permeability_m2": r.permeability_m2, "permeability_darcy": r.permeability_darcy,
            "porosity": r.porosity, "kozeny_carman_m2": r.kozeny_carman_m2,
            "pore_over_kozeny_carman": r.permeability_m2 / r.kozeny_carman_m2 if r.kozeny_carman_m2 > 0 else None,
@@ -40,7 +40,8 @@ def cmd_permeability(args) -> int:
            "resolution": r.resolution, "resolution_means": "voxels per Sauter mean diameter",
            "voxels_per_smallest_diameter": r.voxels_per_smallest_diameter, "voxel_m": r.voxel_m,
            "shape": list(r.shape), "grains": r.grains, "axis": args.axis,
-           "periodic": [a for a, p in zip("xyz", args.periodic) if p], "steps": r.steps,
+           "periodic": [a for a, p in zip("xyz", args.periodic) if p],
+           "walls": [a for a, w in zip("xyz", args.walls) if w], "steps": r.steps,
            "converged": r.converged, "seconds": r.seconds}
     out = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
     if args.json:
@@ -71,9 +72,12 @@ def add_commands(sub) -> None:
                                                 "ignored), as insertion.positions_file reads it")
     p.add_argument("--box", type=float, nargs=6, required=True, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
                    help="the sample: lower and upper corners, m")
-    p.add_argument("--periodic", type=_periodic, default=(False, False, False), metavar="x,y,z",
+    p.add_argument("--periodic", type=_axes, default=(False, False, False), metavar="x,y,z",
                    help="the axes whose faces are periodic (default none: a closed face across the flow is a "
                         "free-slip mirror, a closed flow axis is solved beside its mirror image)")
+    p.add_argument("--walls", type=_axes, default=(False, False, False), metavar="x,y",
+                   help="the axes whose closed faces are the sample's own walls, no slip (a platen, a cell's "
+                        "side wall; default none: every closed face across the flow is a cut, free slip)")
     p.add_argument("--axis", choices=("x", "y", "z"), default="x", help="flow direction (default x)")
     p.add_argument("--resolution", type=float, default=None, metavar="N", help=RESOLUTION_HELP)
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -8,8 +8,10 @@
   with a uniform body force along `axis` until the mean flux is steady: k = nu <u> / g, <u> the
   superficial velocity (fluid flux over the whole box), g the force per fluid volume (the pressure
   gradient). A closed face across the flow is a free-slip mirror (no wall drag from where the sample was
-  cut); a closed face along the flow axis is made periodic by solving the pack beside its mirror image
-  (twice the voxels). Verified against Zick & Homsy (1982) and Kozeny-Carman in docs/permeability.md.
+  cut), or, along the axes `walls` names, a wall (halfway bounce-back: no slip, the wall on the face; the
+  platens of a pack solved across its whole gap); a closed face along the flow axis is made periodic by
+  solving the pack beside its mirror image (twice the voxels). Verified against Zick & Homsy (1982),
+  Kozeny-Carman and plane Poiseuille flow in docs/permeability.md.
 - `forchheimer_beta_1_per_m(permeability_m2, porosity)`: the non-Darcy (inertial) coefficient from
   Geertsma's (1974) correlation.
 - `random_pack(diameters_m, solid_fraction, seed)`: a random dense periodic pack (overlaps pushed apart),
@@ -117,12 +119,12 @@ def voxelise(diameters_m, centres_m, lo_m, hi_m, shape, periodic) -> tuple[np.nd
     return solid, grains
 
 
-def _stream_index(solid: np.ndarray, periodic) -> np.ndarray:
+def _stream_index(solid: np.ndarray, periodic, walls=(False, False, False)) -> np.ndarray:
     """For each direction q and fluid voxel x, where the population arriving at x along c_q comes from,
     as a flat index into the post-collision populations (q' * n_fluid + fluid voxel): the upstream voxel
     x - c_q (wrapped across a periodic face), the mirrored direction at x itself across a closed face
-    (specular reflection: free slip), or x's own opposite population where the upstream voxel is solid
-    (halfway bounce-back: no slip)."""
+    (specular reflection: free slip), or x's own opposite population where the upstream voxel is solid or
+    beyond a closed face of an axis `walls` names (halfway bounce-back: no slip)."""
     shape = np.array(solid.shape)
     fluid = np.flatnonzero(~solid.ravel())
     nf = len(fluid)
@@ -134,6 +136,7 @@ def _stream_index(solid: np.ndarray, periodic) -> np.ndarray:
         src = pos - c
         qs = np.full(nf, q)
         cs = np.broadcast_to(c, (nf, 3)).copy()
+        beyond_wall = np.zeros(nf, dtype=bool)
         for a in range(3):
             if periodic[a]:
                 src[:, a] %= shape[a]
@@ -141,10 +144,12 @@ def _stream_index(solid: np.ndarray, periodic) -> np.ndarray:
                 out = (src[:, a] < 0) | (src[:, a] >= shape[a])
                 src[out, a] = pos[out, a]
                 cs[out, a] = -cs[out, a]
+                if walls[a]:
+                    beyond_wall |= out
         mirrored = (cs != c).any(axis=1)
         qs[mirrored] = [_LOOKUP[tuple(v)] for v in cs[mirrored]]
         upstream = number[np.ravel_multi_index(src.T, solid.shape)]
-        wall = upstream < 0
+        wall = (upstream < 0) | beyond_wall
         upstream[wall] = np.flatnonzero(wall)
         qs[wall] = _OPP[q]
         index[q] = qs * nf + upstream
@@ -152,16 +157,17 @@ def _stream_index(solid: np.ndarray, periodic) -> np.ndarray:
 
 
 def lattice_permeability(solid: np.ndarray, axis: int, periodic, tolerance: float = TOLERANCE,
-                         max_steps: int = MAX_STEPS) -> tuple[float, int, bool]:
+                         max_steps: int = MAX_STEPS, walls=(False, False, False)) -> tuple[float, int, bool]:
     """Permeability in voxel units (voxel side 1) of the image, flow along `axis`: (k, steps, converged).
-    A closed flow axis is solved on the image beside its mirror image, which makes it periodic."""
+    A closed flow axis is solved on the image beside its mirror image, which makes it periodic; the closed
+    faces of the axes `walls` names are no-slip walls, the others free-slip."""
     periodic = list(periodic)
     if not periodic[axis]:
         solid = np.concatenate([solid, np.flip(solid, axis=axis)], axis=axis)
         periodic[axis] = True
     if solid.all():
         return 0.0, 0, True
-    flat = _stream_index(solid, periodic).ravel()
+    flat = _stream_index(solid, periodic, walls).ravel()
     nf = len(flat) // len(_C)
     g = np.float32(1e-3)                          # force per fluid voxel (the scheme is linear: any size)
     cf = _C.astype(np.float32)                    # (19, 3)
@@ -192,10 +198,12 @@ def lattice_permeability(solid: np.ndarray, axis: int, periodic, tolerance: floa
 
 
 def permeability(diameters_m, centres_m, lo_m, hi_m, axis: str = "x", periodic=(False, False, False),
-                 resolution: float = DEFAULT_RESOLUTION) -> Permeability:
+                 resolution: float = DEFAULT_RESOLUTION, walls=(False, False, False)) -> Permeability:
     """The permeability of the spheres (diameters, centres, m) inside the box lo..hi for flow along `axis`,
     with periodic faces where `periodic` says (x, y, z), on a grid of `resolution` voxels per Sauter mean
-    diameter (the voxels fit the box: each side is the nearest whole number of them)."""
+    diameter (the voxels fit the box: each side is the nearest whole number of them). The closed faces of
+    the axes `walls` says (x, y, z) are the sample's own walls, no slip (a platen, a cell's side wall); the
+    other closed faces are cuts through a larger pack, free slip."""
     t0 = time.perf_counter()
     d = np.asarray(diameters_m, dtype=float).ravel()
     xc = np.asarray(centres_m, dtype=float).reshape(-1, 3)
@@ -204,6 +212,10 @@ def permeability(diameters_m, centres_m, lo_m, hi_m, axis: str = "x", periodic=(
         raise SceneError(f"axis must be one of x, y, z, not {axis!r}")
     if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (hi > lo).all()):
         raise SceneError(f"box: each of X1 Y1 Z1 must exceed X0 Y0 Z0 (got {lo.tolist()} to {hi.tolist()})")
+    bad = [AXES[j] for j in range(3) if walls[j] and (periodic[j] or AXES[j] == axis)]
+    if bad:
+        raise SceneError(f"walls: {', '.join(bad)} cannot be a wall axis: a wall is a closed face across the flow "
+                         f"(not periodic, not the flow axis {axis})")
     if not MIN_RESOLUTION <= resolution <= MAX_RESOLUTION:
         raise SceneError(f"resolution must be {MIN_RESOLUTION:g} to {MAX_RESOLUTION:g} voxels per Sauter "
                          f"mean diameter, not {resolution:g}")
@@ -224,7 +236,7 @@ def permeability(diameters_m, centres_m, lo_m, hi_m, axis: str = "x", periodic=(
     if not solid.any():
         raise SceneError(f"positions: no grain lies in the box at {resolution:g} voxels per diameter: with "
                          f"nothing to hold it the flow is unbounded")
-    k_voxels, steps, converged = lattice_permeability(solid, a, periodic)
+    k_voxels, steps, converged = lattice_permeability(solid, a, periodic, walls=walls)
     h = float(np.prod((hi - lo) / np.asarray(shape)) ** (1 / 3))
     k = k_voxels * h * h
     n = 1.0 - float(solid.mean())

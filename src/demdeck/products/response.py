@@ -444,12 +444,14 @@ def stage_pack(particles: pd.DataFrame, contacts: pd.DataFrame, geo: CellGeometr
                 d50_m=d50, sauter_diameter_m=sauter)
 
 
-def pore_scale(particles: pd.DataFrame, box: tuple[list[float], list[float]], geo: CellGeometry):
-    """The pore-scale permeability (products.permeability.Permeability) of the box `box` (the core box, or the
-    whole cell where the core box is too small) of one stage's particles (id x y z radius), every grain
-    reaching into it, fines included, at PORE_SCALE_RESOLUTION voxels per Sauter diameter, flow along the
-    first axis across the loading axis; along periodic axes the box is the simulation box, its faces
-    periodic."""
+def pore_scale(particles: pd.DataFrame, box: tuple[list[float], list[float]], geo: CellGeometry,
+               whole_cell: bool = False):
+    """The pore-scale permeability (products.permeability.Permeability) of the box `box` (the core box, or
+    the whole cell: `whole_cell`) of one stage's particles (id x y z radius), every grain reaching into it,
+    fines included, at PORE_SCALE_RESOLUTION voxels per Sauter diameter, flow along the first axis across
+    the loading axis; along periodic axes the box is the simulation box, its faces periodic. The whole
+    cell's closed faces across the flow are its platens and side walls, no slip; a core box's are cuts
+    through the pack, free slip."""
     from demdeck.products.permeability import permeability
 
     lo = [l if math.isfinite(l) else geo.box_lo[j] for j, l in enumerate(box[0])]
@@ -459,8 +461,9 @@ def pore_scale(particles: pd.DataFrame, box: tuple[list[float], list[float]], ge
     r = particles["radius"].to_numpy(dtype=float)
     near = np.all([(xyz[:, j] + r > lo[j]) & (xyz[:, j] - r < hi[j]) | periodic[j] for j in range(3)], axis=0)
     flow = next(a for j, a in enumerate(AXES) if j != geo.axis)
+    walls = tuple(whole_cell and not periodic[j] and a != flow for j, a in enumerate(AXES))
     return permeability(2.0 * r[near], xyz[near], lo, hi, axis=flow, periodic=periodic,
-                        resolution=PORE_SCALE_RESOLUTION)
+                        resolution=PORE_SCALE_RESOLUTION, walls=walls)
 
 
 #: the estimate's model of one pore-scale solve (predicted_pore_seconds): CPU seconds per fluid voxel and
@@ -499,13 +502,13 @@ def predicted_pore_seconds(scene: Scene) -> float | None:
     return fluid * PORE_SCALE_STEPS * PORE_SCALE_S_PER_VOXEL_STEP
 
 
-def _pore_columns(particles: pd.DataFrame, box, geo: CellGeometry, width_m: float) -> dict:
+def _pore_columns(particles: pd.DataFrame, box, geo: CellGeometry, width_m: float, whole_cell: bool) -> dict:
     """response.csv's pore-scale columns of one stage, solved in `box` (stage_pack's flow_box: the core box, or
-    the whole cell); NaN without grains or where the solve did not converge."""
+    the whole cell, `whole_cell`); NaN without grains or where the solve did not converge."""
     if box is None:
         return dict(permeability_pore_m2=math.nan, conductivity_pore_md_ft=math.nan, beta_1_per_m=math.nan,
                     pore_solve_s=math.nan)
-    p = pore_scale(particles, box, geo)
+    p = pore_scale(particles, box, geo, whole_cell)
     k = p.permeability_m2 if p.converged else math.nan
     return dict(permeability_pore_m2=k, conductivity_pore_md_ft=physics.conductivity_md_ft(k, width_m),
                 beta_1_per_m=p.beta_1_per_m if p.converged else math.nan, pore_solve_s=p.seconds)
@@ -627,7 +630,7 @@ def response_table(run_dir: str | os.PathLike | RunDir, table: pd.DataFrame | No
             pack_areal_concentration_kg_m2=pack_areal_concentration_kg_m2(parts["radius"], rho_s, geo.area_m2),
             **embed, pack_width_m=width,
             conductivity_md_ft=physics.conductivity_md_ft(k, width),
-            **(_pore_columns(parts, pack["flow_box"], geo, width) if pore else {}),
+            **(_pore_columns(parts, pack["flow_box"], geo, width, pack["flow_basis"] == "pack") if pore else {}),
             mean_contact_force_n=pack["mean_contact_force_n"], max_contact_force_n=pack["max_contact_force_n"],
             inertial_number=inum, emt_strain_increment=emt[False](target) - emt[False](prev_stress),
             emt_strain_smooth=emt[False](target), emt_strain_rough=emt[True](target),
