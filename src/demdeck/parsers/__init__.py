@@ -19,28 +19,26 @@ from pathlib import Path
 from .common import (BAD_TEXT_CHAR, FLOAT_RE, INT_RE, bad_char, group_series, is_float, nul_line, read_text, series,
                      step_from_name, strict_float, strict_int)
 
-__all__ = [
-    "read", "step_from_name", "series", "group_series", "read_text", "strict_float", "strict_int", "is_float",
-    "bad_char", "nul_line", "BAD_TEXT_CHAR", "FLOAT_RE", "INT_RE",
-    "read_log", "Log", "read_thermo", "lost_atoms", "first_nan",
-    "read_mesh_vtk", "mesh_stress", "mesh_stress_series", "read_particles_vtk", "read_particles_series",
-    "vtk_kind", "MeshStress",
-    "read_stl", "wall_position", "wall_position_series", "StlWall",
-    "read_avetime",
-]
+#: where each format reader lives: imported on first use (PEP 562), so that a tool reading one format (the
+#: deck linter reads STL meshes) does not import the others' libraries (pandas: about half a second)
+_HOME = {"read_avetime": "avetime",
+         **dict.fromkeys(("Log", "first_nan", "lost_atoms", "read_log", "read_thermo"), "log"),
+         **dict.fromkeys(("StlWall", "read_stl", "wall_position", "wall_position_series"), "stl"),
+         **dict.fromkeys(("MeshStress", "mesh_stress", "mesh_stress_series", "read_mesh_vtk", "read_particles_series",
+                          "read_particles_vtk", "vtk_kind"), "vtk")}
 
-from .avetime import read_avetime
-from .log import Log, first_nan, lost_atoms, read_log, read_thermo
-from .stl import StlWall, read_stl, wall_position, wall_position_series
-from .vtk import (
-    MeshStress,
-    mesh_stress,
-    mesh_stress_series,
-    read_mesh_vtk,
-    read_particles_series,
-    read_particles_vtk,
-    vtk_kind,
-)
+__all__ = ["read", "step_from_name", "series", "group_series", "read_text", "strict_float", "strict_int", "is_float",
+           "bad_char", "nul_line", "BAD_TEXT_CHAR", "FLOAT_RE", "INT_RE", *_HOME]
+
+
+def __getattr__(name: str):
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+    globals()[name] = value
+    return value
 
 
 #: what `read` reads, by kind
@@ -50,10 +48,10 @@ KINDS = ("log", "avetime", "mesh_vtk", "particles_vtk", "stl", "lammps_dump", "d
 def read(path: str | os.PathLike, kind: str, **options):
     """One reader per format behind one call: ``log`` (a Log), ``avetime`` (needs ``columns=``), ``mesh_vtk``
     (MeshStress), ``particles_vtk``, ``stl`` (StlWall), ``lammps_dump`` and ``dump`` (text dumps) as tables."""
-    from . import dump
+    from . import avetime, dump, log, stl, vtk
 
-    readers = {"log": read_log, "avetime": read_avetime, "mesh_vtk": mesh_stress,
-               "particles_vtk": read_particles_vtk, "stl": read_stl, "lammps_dump": dump.read_lammps_dump,
+    readers = {"log": log.read_log, "avetime": avetime.read_avetime, "mesh_vtk": vtk.mesh_stress,
+               "particles_vtk": vtk.read_particles_vtk, "stl": stl.read_stl, "lammps_dump": dump.read_lammps_dump,
                "dump": dump.read_dump}
     if kind not in readers:
         raise ValueError(f"kind must be one of {', '.join(KINDS)} (got {kind!r})")

@@ -19,12 +19,15 @@ import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from ..errors import ParseError
 from .common import bad_char, series, step_from_name, strict_float
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["StlWall", "read_stl", "mesh_centroid", "wall_position", "wall_position_series", "validate_stl",
            "unit_axis"]
@@ -196,6 +199,8 @@ def wall_position_series(files: str | list[tuple[int, Path]], base: str | os.Pat
     Columns: step, x_m, y_m, z_m (vertex centroid), area_m2, n_facets, and position_m (centroid along
     ``axis``) when ``axis`` is given.
     """
+    import pandas as pd   # here, not at the top: the deck linter reads meshes with this module, no tables
+
     items = series(files, base) if isinstance(files, str) else sorted(files)
     ax = unit_axis(axis) if axis is not None else None
     rows = []
