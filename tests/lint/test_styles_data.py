@@ -27,8 +27,10 @@ def test_parse_help_sections():
 
 
 @pytest.mark.skipif(shutil.which("liggghts") is None, reason="LIGGGHTS is not installed")
-def test_shipped_styles_match_the_installed_binary():
-    out = subprocess.run(["liggghts", "-h"], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL).stdout
+def test_shipped_styles_match_the_installed_binary(tmp_path):
+    # in a scratch folder: `liggghts -h` writes a log.liggghts where it runs
+    out = subprocess.run(["liggghts", "-h"], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
+                         cwd=tmp_path).stdout
     live = gen_styles.parse_help(out)
     d = json.loads(vocab.DATA.read_text())
     for k in ("fix", "pair", "dump", "region", "compute", "atom"):

@@ -113,12 +113,12 @@ def probe(binary: str, word: str, tmp: Path) -> bool:
 
 
 def generate(binary: str, doc: Path) -> dict:
-    help_text = subprocess.run([binary, "-h"], capture_output=True, text=True, timeout=60,
-                               stdin=subprocess.DEVNULL).stdout
-    styles = parse_help(help_text)
-    version = re.search(r"\((Version[^,)]*)", help_text)
-    candidates = set(manual_commands(doc)) | set(styles.get("command_styles", [])) | set(library_commands(binary))
-    with tempfile.TemporaryDirectory() as t:
+    with tempfile.TemporaryDirectory() as t:   # `liggghts -h` writes a log.liggghts where it runs
+        help_text = subprocess.run([binary, "-h"], capture_output=True, text=True, timeout=60,
+                                   stdin=subprocess.DEVNULL, cwd=t).stdout
+        styles = parse_help(help_text)
+        version = re.search(r"\((Version[^,)]*)", help_text)
+        candidates = set(manual_commands(doc)) | set(styles.get("command_styles", [])) | set(library_commands(binary))
         known = sorted(w for w in candidates if probe(binary, w, Path(t)))
     return {
         "_generated_by": "python -m demdeck.lint.gen_styles (demdeck/lint/gen_styles.py): styles parsed "
