@@ -136,6 +136,20 @@ def test_cli_json(tmp_path):
     assert out["permeability_m2"] == pytest.approx(zh, rel=0.15)
 
 
+def test_cli_walls(tmp_path):
+    """--walls z: the platens of a two-grain column are no-slip walls; the text says so, the JSON names them,
+    and the column lets less through than between free-slip cuts."""
+    csv = tmp_path / "pos.csv"
+    csv.write_text("diameter_m,x_m,y_m,z_m\n0.0008,0.0005,0.0005,0.0005\n0.0008,0.0005,0.0005,0.0013\n")
+    box = ["--box", 0, 0, 0, 0.001, 0.001, 0.0018, "--periodic", "x,y", "--resolution", 8]
+    text = run_cli("permeability", csv, *box, "--walls", "z", check=True).stdout
+    assert "no-slip walls on z, " in text
+    walled = json.loads(run_cli("permeability", csv, *box, "--walls", "z", "--json", check=True).stdout)
+    cut = json.loads(run_cli("permeability", csv, *box, "--json", check=True).stdout)
+    assert walled["walls"] == ["z"] and cut["walls"] == []
+    assert 0 < walled["permeability_m2"] < 0.8 * cut["permeability_m2"]
+
+
 @pytest.mark.parametrize("args, words", [
     (["--box", "0", "0", "0", "-1", "1", "1"], "must exceed"),
     (["--box", "0", "0", "0", "1", "1", "1", "--resolution", "2"], "resolution must be 4 to 64"),

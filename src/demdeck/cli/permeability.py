@@ -49,9 +49,11 @@ def cmd_permeability(args) -> int:
     else:
         print(f"permeability along {args.axis}: {r.permeability_m2:.4g} m^2 = {r.permeability_darcy:.4g} D "
               f"(Kozeny-Carman {r.kozeny_carman_m2:.4g} m^2 at porosity {r.porosity:.4f})")
+        walls = ",".join(out["walls"])
         print(f"{r.grains} grains, {'x'.join(map(str, r.shape))} voxels of {r.voxel_m:.4g} m "
               f"({r.resolution:g} per Sauter diameter, {r.voxels_per_smallest_diameter:.3g} per smallest), "
-              f"{r.steps} steps, {r.seconds:.3g} s; Forchheimer beta {r.beta_1_per_m:.4g} 1/m (Geertsma 1974)")
+              + (f"no-slip walls on {walls}, " if walls else "")
+              + f"{r.steps} steps, {r.seconds:.3g} s; Forchheimer beta {r.beta_1_per_m:.4g} 1/m (Geertsma 1974)")
     if not r.converged:
         print("demdeck: warning: the flow did not reach a steady state in the steps allowed; the "
               "permeability is not final", file=sys.stderr)
