@@ -2,8 +2,7 @@
 "unsettled", sweep/cases.py) is left out of the lab comparison, and a calibration candidate with one scores
 FAILED_OBJECTIVE like a failed case, named in calibration.json's history and in the log; the sweep's
 response_stats counts it as unsettled (sweep.collect's `answer` column, the one rule of all three). The drift is the real creep test of products/response.py run on real
-runs' tables with its limits lowered to zero and every row counted as held, so that every stage of the chosen
-case drifts."""
+runs' tables with its limits lowered to zero, so that every held stage of the chosen case drifts."""
 
 from __future__ import annotations
 
@@ -25,13 +24,13 @@ CAL = "CARBO lightweight ceramic 20/40 (lightweight)"
 pytestmark = [requires_liggghts, pytest.mark.engine]
 
 
-def _drift(case_dir, monkeypatch) -> list[str]:
-    """Rewrite a real case's response with stage_creep's limits at zero and every row counted as held: each
-    stage of 3 rows or more now drifts, as one past its stable time step does (docs/timestep.md). Returns
-    those stages."""
+def _drift(case_dir, monkeypatch, held_tolerance: float = response.CREEP_HELD_TOLERANCE) -> list[str]:
+    """Rewrite a real case's response with stage_creep's limits at zero: each stage held (within
+    `held_tolerance` of its target) for 3 rows or more now drifts, as one past its stable time step does
+    (docs/timestep.md). Returns those stages."""
     with monkeypatch.context() as m:
         m.setattr(response, "CREEP_STRAIN_LIMIT", -1.0)
-        m.setattr(response, "CREEP_HELD_TOLERANCE", float("inf"))   # every row held, a small pack's too
+        m.setattr(response, "CREEP_HELD_TOLERANCE", held_tolerance)
         m.setattr(response, "CREEP_PERSISTENCE", -float("inf"))
         response.write_response(case_dir)
     stages = read_result(case_dir).response.unstable_stages
@@ -91,7 +90,8 @@ def test_an_unsettled_candidate_scores_like_a_failed_one(tmp_path, monkeypatch):
 
     def run_generation(study, study_dir):
         run_cli("sweep", study, "--out", study_dir, "--no-progress", check=True)
-        _drift(sorted((study_dir / "cases").iterdir())[0], monkeypatch)
+        # every row counted as held: a 53-grain pack's platen stress is rarely within 2 % of its target
+        _drift(sorted((study_dir / "cases").iterdir())[0], monkeypatch, held_tolerance=float("inf"))
 
     said = []
     result = calibrate.calibrate([CAL], "conductivity", ["friction"], out, run_generation, budget=2, lateral_grains=2,
