@@ -138,14 +138,14 @@ def main() -> None:
             for r in df.itertuples(index=False):
                 rows.append([p.product, p.role, test, r.quantity, _f(r.closure_stress_psi, 6), _f(r.lab_value, 4),
                              _f(r.demdeck_value, 4), _f(r.demdeck_sd, 2), int(r.n_replicates), _f(r.ratio)])
-            lab_values = df["quantity"].isin(quantities)   # the sheet's rows, not the derived width
-            ratios = df.loc[lab_values, "ratio"].dropna()
+            sheet_rows = df["quantity"].isin(quantities)   # not the derived width
+            ratios = df.loc[sheet_rows, "ratio"].dropna()
             span = f"{ratios.min():.2f}-{ratios.max():.2f}" if len(ratios) else "—"
             if test == "crush":
                 summary.append([p.product, p.role, span, _k_text(_out(test, p.product)), len(df)])
             else:
                 summary.append([p.product, p.role, test, span, _f(kept_fraction(df, "lab_value"), 2),
-                                _f(kept_fraction(df, "demdeck_value"), 2), int(lab_values.sum())])
+                                _f(kept_fraction(df, "demdeck_value"), 2), int(sheet_rows.sum())])
         head = (["product", "role", "fines ratio range", "demdeck K (psi)", "lab values"] if test == "crush"
                 else ["product", "role", "test", "ratio range", "lab kept", "demdeck kept", "lab values"])
         body = ("" if test == "crush" or PRODUCTS else "## Against the lab\n\n") + _intro(test)

@@ -376,10 +376,10 @@ def lab_widths_mm(rows: pd.DataFrame) -> dict[float, float]:
     at = {q: {float(p): float(v) for p, v in zip(g["closure_stress_psi"], g["value"])}
           for q, g in rows.groupby("quantity")}
     cond, perm = at.get("conductivity_md_ft", {}), at.get("permeability_darcy", {})
-    from demdeck.physics import FOOT_M
+    from demdeck.physics import DARCY_M2, conductivity_md_ft
 
-    # md.ft / (1000 md per darcy x darcy) = ft, x FOOT_M = m, x 1e3 = mm
-    return {p: cond[p] / (1e3 * perm[p]) * FOOT_M * 1e3 for p in sorted(cond) if perm.get(p, 0) > 0}
+    # the width whose conductivity at that permeability is the sheet's: md.ft over md.ft per metre, in mm
+    return {p: 1e3 * cond[p] / conductivity_md_ft(perm[p] * DARCY_M2, 1.0) for p in sorted(cond) if perm.get(p, 0) > 0}
 
 
 def kept_fraction(table: pd.DataFrame, column: str, quantity: str = "conductivity_md_ft") -> float:

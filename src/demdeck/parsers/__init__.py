@@ -13,6 +13,7 @@ number tokens) are in ``common``. ``read(path, kind)`` is the one entry point by
 
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -34,8 +35,6 @@ __all__ = ["read", "step_from_name", "series", "group_series", "read_text", "str
 def __getattr__(name: str):
     if name not in _HOME:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import importlib
-
     value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
     globals()[name] = value
     return value
