@@ -202,6 +202,36 @@ def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_togethe
     assert start[:2] == pytest.approx([200e6, 5.0]) and 2.5 < start[2] < 3.0
 
 
+def test_a_refit_starts_at_a_shipped_sets_values_and_records_where_and_how_far_it_stepped(tmp_path):
+    """`lab calibrate --start SET --step S`: the search's start is the set's fitted values (the crush fit's
+    strength here, m at the bottom of its range, not clamped as the sourced start is), its first step S, and
+    calibration.json records both."""
+    from demdeck.scene.materials import calibration
+
+    names = ["characteristic_strength_pa", "weibull_modulus", "size_exponent"]
+    best = calibration("carbo_lightweight_crush")["best"]["params"]
+    at = calibrate._start_at("carbo_lightweight_crush", names, "ceramic_lightweight")
+    assert [calibrate.PARAMETERS[n].value(u) for n, u in zip(names, at)] == pytest.approx([best[n] for n in names])
+    assert at[1] < 0.1                                   # m 1.95 of 1.5-12, where the sourced start stops at 0.1
+    studies = []
+
+    def run_generation(study, out):       # no engine: a study of no cases, every candidate unscored
+        studies.append(study.read_text())
+        out.mkdir(exist_ok=True)
+        (out / "study.json").write_text(json.dumps({"cases": []}))
+
+    result = calibrate.calibrate([LIGHT_20_40, CAL], "crush", names, tmp_path / "refit", run_generation, budget=2,
+                                 lateral_grains=3, engine="liggghts", start="carbo_lightweight_crush", step=0.05,
+                                 log=lambda m: None)
+    assert result["start_calibration"] == "carbo_lightweight_crush" and result["step"] == 0.05
+    drawn = [e["params"] for e in result["history"][0]["evaluations"]]
+    # a twentieth of each range: every candidate within a few steps of the start (sigma0 on a log scale)
+    assert all(abs(math.log(d["characteristic_strength_pa"] / best["characteristic_strength_pa"])) < 4 * 0.05 * math.log(1e3)
+               and abs(d["size_exponent"] - best["size_exponent"]) < 4 * 0.05 * 3.0 for d in drawn)
+    assert calibrate.calibrate([CAL], "crush", ["weibull_modulus"], tmp_path / "plain", run_generation, budget=2,
+                               lateral_grains=3, engine="liggghts", log=lambda m: None)["step"] == calibrate.STEP
+
+
 @pytest.mark.parametrize("argv,message", [
     (["--product", LIGHT_20_40, "--product", LIGHT_30_50], f"{LIGHT_30_50} is a validation product: a fit never "
                                                           "reads validation rows"),
@@ -218,6 +248,14 @@ def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_togethe
      "--params characteristic_strength_pa, weibull_modulus is fitted by --calibration carbo_lightweight_crush"),
     (["--product", LIGHT_20_40, "--calibration", "no_such_set"], "--calibration must be one of"),
     (["--product", LIGHT_20_40, "--crushing"], "--crushing is a switch of the conductivity test"),
+    # a refit starts from a set of the products' class that fits every parameter of the fit
+    (["--product", LIGHT_20_40, "--start", "carbo_lightweight_fatigue"],
+     "--start carbo_lightweight_fatigue does not fit characteristic_strength_pa, weibull_modulus: a fit starts "
+     "from a set that fits each of --params"),
+    (["--product", LIGHT_20_40, "--start", "carbohsp_40_70"],
+     "--start carbohsp_40_70 was fitted on ceramic_bauxite, not the products' ceramic_lightweight"),
+    (["--product", LIGHT_20_40, "--start", "no_such_set"], "--start must be one of"),
+    (["--product", LIGHT_20_40, "--step", "0.9"], "--step must be from 0.01 to 0.5 of each parameter's range"),
     (["--test", "conductivity", "--product", LIGHT_20_40, "--product", CAL], "fits one product at a time"),
     # measured: a 2-across cell jams as its grains grow, its grains crush before any load
     (["--product", LIGHT_20_40, "--lateral-grains", "2"], "--lateral-grains must be at least 3 for the crush test"),

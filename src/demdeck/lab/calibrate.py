@@ -111,6 +111,9 @@ CONDUCTIVITY_ONLY = ("stress_corrosion_index",)
 CRUSH_PARAMETERS = tuple(n for n, p in PARAMETERS.items()
                          if p.path.startswith("breakage.") and n not in CONDUCTIVITY_ONLY)
 MAX_PARAMETERS = 3
+#: CMA-ES's first step on the parameters' [0, 1] scale (`lab calibrate --step`), and the steps allowed: a third of
+#: a range explores it, a tenth refines around a start (--start)
+STEP, STEP_RANGE = 0.3, (0.01, 0.5)
 #: the objective of a candidate that gives no value at some lab stress (a stage that did not settle)
 FAILED_OBJECTIVE = 100.0
 CALIBRATION_JSON, FIGURE = "calibration.json", "calibration.png"
@@ -292,7 +295,8 @@ def _add_bounds(out: dict[tuple, CaseValues], study_dir: Path, keys: list[str], 
 
 def calibrate(products: list[str], test: str, names: list[str], out: Path, run_generation, *, budget: int,
               lateral_grains: int, engine: str, crushing: bool = False, seed: int = 1, replicates: int = 1,
-              calibration: tuple[str, ...] | None = None, log=print) -> dict:
+              calibration: tuple[str, ...] | None = None, start: str | None = None, step: float | None = None,
+              log=print) -> dict:
     """Fit `names` to the calibration rows of `products` (one proppant class) in `test` ("conductivity" or
     "crush"); `run_generation(study_file, study_dir)` runs a study (cli: run_study with the sweep options).
     `crushing`: the conductivity scene's grains crush (lab.protocols.conductivity_scene), which a breakage
@@ -300,7 +304,9 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     crush stress), its value the mean over them (_case_values). `calibration`: shipped calibrated sets every
     candidate's scene keeps (`material.calibration`: the fit's base, recorded as `base_calibration`; a set
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
-    of `names`. Returns what calibration.json holds."""
+    of `names`. `start`: a shipped calibrated set that fits each of `names`, where the search starts (a refit
+    from where an earlier fit stopped; default: the sourced strength for a crush fit, mid-range otherwise),
+    `step` CMA-ES's first step on the parameters' [0, 1] scale (None: STEP). Returns what calibration.json holds."""
     from datetime import datetime, timezone
 
     import cma
@@ -324,6 +330,10 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     if test == "crush":
         check_crush_lateral(lateral_grains)
     check_replicates(replicates)
+    step = STEP if step is None else step
+    if not STEP_RANGE[0] <= step <= STEP_RANGE[1]:
+        raise DemError(f"--step must be from {STEP_RANGE[0]:g} to {STEP_RANGE[1]:g} of each parameter's range "
+                       f"(got {step:g})")
     base = _base(calibration, names)
     # a base set fitted crushing crushes the conductivity scene as --crushing does (lab.protocols.set_crushes,
     # the rule the protocol and lab run follow), so calibration.json and its set say so too
@@ -338,6 +348,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     rows = fit_rows(products, test)
     quantity = QUANTITY[test]
     infos = [lab_product(p) for p in products]
+    x0 = (_start_at(start, names, infos[0]["material"]) if start is not None else
+          _start(names, infos[0]["material"]) if test == "crush" else [0.5] * len(names))
     for w in calibration_size_warnings(base or None, lateral_grains):   # a base set fitted on another width
         log(f"demdeck: warning: {w}")
     out = claim_dir(Path(out), "calibration", product=" + ".join(products))
@@ -350,10 +362,9 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
         write_bytes_atomic(folder / SCENE_TOML, texts[-1].encode())
     params = [PARAMETERS[n] for n in names]
     popsize = max(2, min(budget, 4 + int(3 * math.log(len(names)))))
-    x0 = _start(names, infos[0]["material"]) if test == "crush" else [0.5] * len(names)
     if len(names) == 1:   # cma needs two dimensions: a silent second one that changes nothing
         x0 = x0 + [0.5]
-    es = cma.CMAEvolutionStrategy(x0, 0.3, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
+    es = cma.CMAEvolutionStrategy(x0, step, {"bounds": [0.0, 1.0], "popsize": popsize, "seed": seed,
                                             "maxfevals": budget, "verbose": -9})
     fixed = {"product": products[0]} if len(products) == 1 else {"products": products}
     fixed |= {"proppant": infos[0]["material"], "test": test, "quantity": quantity,
@@ -361,10 +372,11 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
               "parameters": {n: {"path": PARAMETERS[n].path, "range": [PARAMETERS[n].lo, PARAMETERS[n].hi],
                                  "log": PARAMETERS[n].log, "why": PARAMETERS[n].why} for n in names},
               "rows_used": rows[["product", "quantity", "closure_stress_psi", "value", "role"]].to_dict("records"),
-              "budget": budget, "popsize": popsize, "seed": seed, "replicates": replicates,
+              "budget": budget, "popsize": popsize, "seed": seed, "step": step, "replicates": replicates,
               "lateral_grains": lateral_grains,
               "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__,
-              **({"base_calibration": list(base)} if base else {})}
+              **({"base_calibration": list(base)} if base else {}),
+              **({"start_calibration": start} if start is not None else {})}
     lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
            for name, g in rows[rows["quantity"] == quantity].groupby("product")}   # {product: {stress: value}}
     history, done = [], 0
@@ -500,6 +512,22 @@ def _start(names: list[str], proppant: str) -> list[float]:
     sourced = {"characteristic_strength_pa": st.characteristic_strength_pa, "weibull_modulus": st.weibull_modulus,
                "size_exponent": st.size_exponent, "coat_retained_fraction": COAT_RETAINED[proppant]}
     return [min(max(PARAMETERS[n].position(sourced[n]), 0.1), 0.9) for n in names]
+
+
+def _start_at(name: str, names: list[str], proppant: str) -> list[float]:
+    """The search's start on [0, 1] at the values of the shipped calibrated set `name` (`--start`): a set of
+    the products' class that fits each of `names`; DemError naming --start otherwise."""
+    from demdeck.lab.protocols import check_calibration
+    from demdeck.scene.materials import calibration
+
+    c = calibration(check_calibration(name, "--start", DemError)[0])
+    if c["proppant"] != proppant:
+        raise DemError(f"--start {name} was fitted on {c['proppant']}, not the products' {proppant}")
+    missing = [n for n in names if n not in c["best"]["params"]]
+    if missing:
+        raise DemError(f"--start {name} does not fit {', '.join(missing)}: a fit starts from a set that fits each "
+                       f"of --params (it fits {', '.join(c['best']['params'])})")
+    return [min(max(PARAMETERS[n].position(float(c["best"]["params"][n])), 0.0), 1.0) for n in names]
 
 
 def _with_step(setting: dict, scene_text: str) -> dict:
