@@ -123,6 +123,39 @@ def test_a_stress_corrosion_fit_keeps_its_base_set_and_its_set_brings_the_base_a
         materials.calibration.cache_clear()
 
 
+def test_a_conductivity_fit_over_two_grades_runs_each_grade_in_its_folder_and_scores_every_row(tmp_path):
+    """`lab calibrate --product A --product B` (conductivity): two grades of one class fitted at once, the way
+    a crush fit reads the size effect; each grade's staircase is a case per candidate in its own folder, at its
+    own grade, and calibration.json lists both products and both grades' rows."""
+    studies = []
+
+    def run_generation(study, out):       # no engine: a study of no cases, every candidate unscored
+        studies.append(study)
+        out.mkdir(exist_ok=True)
+        (out / "study.json").write_text(json.dumps({"cases": []}))
+
+    result = calibrate.calibrate([LIGHT_20_40, CAL], "conductivity", ["stress_corrosion_index"], tmp_path / "two",
+                                 run_generation, budget=2, lateral_grains=4, engine="liggghts",
+                                 calibration=("carbo_lightweight_crush",), log=lambda m: None)
+    assert result["products"] == [LIGHT_20_40, CAL] and "product" not in result
+    assert calibrate.fit_products(result) == [LIGHT_20_40, CAL]
+    used = pd.DataFrame(result["rows_used"])
+    assert set(used["product"]) == {LIGHT_20_40, CAL} and set(used["role"]) == {"calibration"}
+    assert set(used["quantity"]) >= {"conductivity_md_ft"}
+    assert [s.parent.name for s in studies] == ["product_1", "product_2"]
+    scenes = [(tmp_path / "two" / f"product_{k}" / "scene.toml").read_text() for k in (1, 2)]
+    assert "20/40" in scenes[0] and "40/70" in scenes[1]
+    # the objective is the mean over both grades' rows; a grade without its answer fails the candidate
+    lab = {p: {float(r["closure_stress_psi"]): float(r["value"]) for r in rows}
+           for p, rows in used[used["quantity"] == "conductivity_md_ft"].groupby("product").apply(
+               lambda g: g.to_dict("records")).items()}
+    off = {LIGHT_20_40: {s: 2 * v for s, v in lab[LIGHT_20_40].items()}, CAL: lab[CAL]}
+    share = len(lab[LIGHT_20_40]) / (len(lab[LIGHT_20_40]) + len(lab[CAL]))
+    assert calibrate.objective(off, used, "conductivity_md_ft") == pytest.approx(math.log(2) ** 2 * share)
+    assert calibrate.objective({CAL: lab[CAL]}, used, "conductivity_md_ft") == calibrate.FAILED_OBJECTIVE
+    assert all(e["objective"] == calibrate.FAILED_OBJECTIVE for g in result["history"] for e in g["evaluations"])
+
+
 @requires_liggghts
 @pytest.mark.engine
 def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_path):
@@ -256,7 +289,8 @@ def test_a_refit_starts_at_a_shipped_sets_values_and_records_where_and_how_far_i
      "--start carbohsp_40_70 was fitted on ceramic_bauxite, not the products' ceramic_lightweight"),
     (["--product", LIGHT_20_40, "--start", "no_such_set"], "--start must be one of"),
     (["--product", LIGHT_20_40, "--step", "0.9"], "--step must be from 0.01 to 0.5 of each parameter's range"),
-    (["--test", "conductivity", "--product", LIGHT_20_40, "--product", CAL], "fits one product at a time"),
+    (["--test", "conductivity", "--product", LIGHT_20_40, "--product", "CARBOHSP 40/70 (bauxite)", "--params",
+      "friction"], "--product must name products of one proppant class"),
     # measured: a 2-across cell jams as its grains grow, its grains crush before any load
     (["--product", LIGHT_20_40, "--lateral-grains", "2"], "--lateral-grains must be at least 3 for the crush test"),
 ])

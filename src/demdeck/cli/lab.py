@@ -145,10 +145,10 @@ def _add_calibrate(lab_sub) -> None:
     p = lab_sub.add_parser("calibrate", help="fit up to three scene parameters to calibration products' "
                                              "conductivity or crush fines with CMA-ES (evaluations are sweep cases)")
     p.add_argument("--test", choices=("conductivity", "crush"), default="conductivity",
-                   help="the lab test fitted: conductivity (one product; default) or crush (fines; one product or "
-                        "several grades of one proppant class, e.g. 20/40 and 40/70: the size effect)")
+                   help="the lab test fitted: conductivity (default) or crush (fines); of one product or several "
+                        "grades of one proppant class at once, e.g. 20/40 and 40/70 (the size effect)")
     p.add_argument("--product", required=True, action="append",
-                   help="a calibration product of `demdeck lab data`; given again, another (crush: all of one class)")
+                   help="a calibration product of `demdeck lab data`; given again, another of the same class")
     p.add_argument("--params", required=True, help="comma-separated, of: friction, restitution, youngs_modulus_pa, "
                                                    "characteristic_strength_pa, weibull_modulus, size_exponent, "
                                                    "coat_retained_fraction, stress_corrosion_index (the last five: "

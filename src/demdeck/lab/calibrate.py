@@ -321,8 +321,6 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
 
     if test not in QUANTITY:
         raise DemError(f"--test must be one of {', '.join(QUANTITY)} (got {test!r})")
-    if test == "conductivity" and len(products) != 1:
-        raise DemError(f"--test conductivity fits one product at a time (got {len(products)} --product)")
     if crushing and test != "conductivity":
         raise DemError(f"--crushing is a switch of the conductivity test (the {test} test's grains always crush)")
     if not 2 <= budget <= 1000:
