@@ -156,6 +156,61 @@ def test_a_conductivity_fit_over_two_grades_runs_each_grade_in_its_folder_and_sc
     assert all(e["objective"] == calibrate.FAILED_OBJECTIVE for g in result["history"] for e in g["evaluations"])
 
 
+def test_refit_base_fits_a_base_sets_value_anew_and_the_set_shipped_from_it_keeps_the_new_value(tmp_path, monkeypatch):
+    """`lab calibrate --calibration SET --refit-base`: a parameter SET fits is fitted anew (refused without the
+    switch), every candidate's scene sets its own value over the set's, calibration.json names what it replaced
+    (`refitted_base`), and a set shipped from the fit gives its own value with the base's others."""
+    from demdeck.scene import materials
+    from demdeck.scene.load import scene_from_dict
+    import tomllib
+
+    names = ["size_exponent", "stress_corrosion_index"]
+    with pytest.raises(DemError, match="or fit it anew on that set with --refit-base"):
+        calibrate.calibrate([LIGHT_20_40, CAL], "conductivity", names, tmp_path / "no", None, budget=2,
+                            lateral_grains=4, engine="liggghts", calibration=("carbo_lightweight_crush",))
+    assert not (tmp_path / "no").exists()
+    studies = []
+
+    def run_generation(study, out):       # no engine: a study of no cases, every candidate unscored
+        studies.append(study)
+        out.mkdir(exist_ok=True)
+        (out / "study.json").write_text(json.dumps({"cases": []}))
+
+    logged = []
+    result = calibrate.calibrate([LIGHT_20_40, CAL], "conductivity", names, tmp_path / "refit", run_generation,
+                                 budget=2, lateral_grains=4, engine="liggghts", crushing=True,
+                                 calibration=("carbo_lightweight_crush",), refit_base=True, log=logged.append)
+    assert result["refitted_base"] == {"size_exponent": "carbo_lightweight_crush"}
+    assert any("size_exponent is fitted anew" in m for m in logged)
+    drawn = [e["params"]["size_exponent"] for e in result["history"][0]["evaluations"]]
+    study = tomllib.loads(studies[0].read_text())
+    assert [c["breakage.size_exponent"] for c in study["cases"]] == drawn
+    # a candidate's scene: its own exponent, the crush set's sigma0 and m
+    base = tomllib.loads((tmp_path / "refit" / "product_1" / "scene.toml").read_text())
+    base["breakage"]["size_exponent"] = drawn[0]
+    scene = scene_from_dict(base)
+    crush = materials.calibration("carbo_lightweight_crush")["best"]["params"]
+    assert scene.breakage.size_exponent == drawn[0] != crush["size_exponent"]
+    assert scene.breakage.weibull_modulus == crush["weibull_modulus"]
+    # shipped, its own exponent wins over the base's, and it is named as the set that fitted it
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    (shipped / "carbo_lightweight_crush.json").write_text(
+        (materials.CALIBRATIONS_DIR / "carbo_lightweight_crush.json").read_text())
+    fitted = result | {"best": result["best"] | {"params": {"size_exponent": 1.1, "stress_corrosion_index": 20.0}}}
+    (shipped / "lw_grades.json").write_text(json.dumps(fitted))
+    monkeypatch.setattr(materials, "CALIBRATIONS_DIR", shipped)
+    materials.calibration.cache_clear()
+    try:
+        values = materials.calibrated_values("lw_grades")[1]
+        assert values["breakage.size_exponent"] == 1.1
+        assert values["breakage.weibull_modulus"] == crush["weibull_modulus"]
+        assert materials.fitted_by("lw_grades", "breakage.size_exponent") == "lw_grades"
+        assert materials.fitted_by("lw_grades", "breakage.weibull_modulus") == "carbo_lightweight_crush"
+    finally:
+        materials.calibration.cache_clear()
+
+
 @requires_liggghts
 @pytest.mark.engine
 def test_calibrate_runs_its_evaluations_as_sweep_cases_and_records_the_fit(tmp_path):

@@ -119,7 +119,7 @@ def cmd_calibrate(args) -> int:
     result = calibrate.calibrate(args.product, args.test, names, args.out, lambda study, out: _evaluate(args, study, out),
                                  budget=args.budget, lateral_grains=args.lateral_grains, engine=args.engine,
                                  crushing=args.crushing, seed=args.seed, replicates=args.replicates,
-                                 calibration=_calibration(args), start=args.start, step=args.step, log=lambda m: print(m, file=sys.stderr))
+                                 calibration=_calibration(args), refit_base=args.refit_base, start=args.start, step=args.step, log=lambda m: print(m, file=sys.stderr))
     best = result["best"]
     print("best: " + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items())
           + f" (objective {best['objective']:.4g}); {args.out}/{calibrate.CALIBRATION_JSON}, {args.out}/{calibrate.FIGURE}")
@@ -167,6 +167,10 @@ def _add_calibrate(lab_sub) -> None:
     _calibration_arg(p, "the fit's base: a shipped calibrated set of the product's class whose values every "
                         "candidate keeps (e.g. a crush fit's strength under a stress corrosion index); given "
                         "again, another; calibration.json records them, and its set brings them along")
+    p.add_argument("--refit-base", dest="refit_base", action="store_true",
+                   help="fit --params that a --calibration set fits too, anew: each candidate's value replaces the "
+                        "set's, its other values kept (e.g. a crush set's size exponent fitted on two grades' "
+                        "conductivity); calibration.json records them")
     p.add_argument("--start", default=None, metavar="SET",
                    help="start the search at a shipped calibrated set's values of --params (it must fit each): a "
                         "refit from where that fit stopped (default: the sourced strength for a crush fit, "

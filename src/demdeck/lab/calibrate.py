@@ -295,8 +295,8 @@ def _add_bounds(out: dict[tuple, CaseValues], study_dir: Path, keys: list[str], 
 
 def calibrate(products: list[str], test: str, names: list[str], out: Path, run_generation, *, budget: int,
               lateral_grains: int, engine: str, crushing: bool = False, seed: int = 1, replicates: int = 1,
-              calibration: tuple[str, ...] | None = None, start: str | None = None, step: float | None = None,
-              log=print) -> dict:
+              calibration: tuple[str, ...] | None = None, refit_base: bool = False, start: str | None = None,
+              step: float | None = None, log=print) -> dict:
     """Fit `names` to the calibration rows of `products` (one proppant class) in `test` ("conductivity" or
     "crush"); `run_generation(study_file, study_dir)` runs a study (cli: run_study with the sweep options).
     `crushing`: the conductivity scene's grains crush (lab.protocols.conductivity_scene), which a breakage
@@ -304,7 +304,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     crush stress), its value the mean over them (_case_values). `calibration`: shipped calibrated sets every
     candidate's scene keeps (`material.calibration`: the fit's base, recorded as `base_calibration`; a set
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
-    of `names`. `start`: a shipped calibrated set that fits each of `names`, where the search starts (a refit
+    of `names` unless `refit_base`: then the fit's value replaces the base's (recorded as `refitted_base`, and
+    the shipped set's own value wins over its base's). `start`: a shipped calibrated set that fits each of `names`, where the search starts (a refit
     from where an earlier fit stopped; default: the sourced strength for a crush fit, mid-range otherwise),
     `step` CMA-ES's first step on the parameters' [0, 1] scale (None: STEP). Returns what calibration.json holds."""
     from datetime import datetime, timezone
@@ -332,7 +333,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     if not STEP_RANGE[0] <= step <= STEP_RANGE[1]:
         raise DemError(f"--step must be from {STEP_RANGE[0]:g} to {STEP_RANGE[1]:g} of each parameter's range "
                        f"(got {step:g})")
-    base = _base(calibration, names)
+    base, refitted = _base(calibration, names, refit_base)
     # a base set fitted crushing crushes the conductivity scene as --crushing does (lab.protocols.set_crushes,
     # the rule the protocol and lab run follow), so calibration.json and its set say so too
     crushing = crushing or (test == "conductivity" and set_crushes(base or None))
@@ -350,6 +351,9 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
           _start(names, infos[0]["material"]) if test == "crush" else [0.5] * len(names))
     for w in calibration_size_warnings(base or None, lateral_grains):   # a base set fitted on another width
         log(f"demdeck: warning: {w}")
+    for n, name in refitted.items():
+        log(f"calibrate: --refit-base: {n} is fitted anew, each candidate's value in place of calibrated set "
+            f"{name}'s; the set shipped from this fit keeps that set's other values")
     out = claim_dir(Path(out), "calibration", product=" + ".join(products))
     folders = [out] if len(products) == 1 else [out / f"product_{k + 1}" for k in range(len(products))]
     texts = []
@@ -374,7 +378,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
               "lateral_grains": lateral_grains,
               "crushing": crushing or test == "crush", "engine": engine, "demdeck_version": __version__,
               **({"base_calibration": list(base)} if base else {}),
-              **({"start_calibration": start} if start is not None else {})}
+              **({"start_calibration": start} if start is not None else {}),
+              **({"refitted_base": refitted} if refitted else {})}
     lab = {name: dict(zip(map(float, g["closure_stress_psi"]), map(float, g["value"])))
            for name, g in rows[rows["quantity"] == quantity].groupby("product")}   # {product: {stress: value}}
     history, done = [], 0
@@ -464,18 +469,22 @@ def _values(values: dict, rows: pd.DataFrame, quantity: str) -> list[dict]:
     return out
 
 
-def _base(calibration: tuple[str, ...] | None, names: list[str]) -> tuple[str, ...]:
-    """The fit's base sets (--calibration), checked: shipped names, none fitting a parameter of the fit."""
+def _base(calibration: tuple[str, ...] | None, names: list[str], refit: bool = False
+          ) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The fit's base sets (--calibration), checked: shipped names, none fitting a parameter of the fit unless
+    `refit` (--refit-base); and {parameter: the base set whose value of it the fit replaces}."""
     from demdeck.lab.protocols import check_calibration
-    from demdeck.scene.materials import calibrated_values
+    from demdeck.scene.materials import fitted_by
 
     sets = check_calibration(calibration or None, "--calibration", DemError)
+    refitted: dict[str, str] = {}
     for name in sets:
-        both = [n for n in names if PARAMETERS[n].path in calibrated_values(name)[1]]
-        if both:
+        both = [n for n in names if fitted_by(name, PARAMETERS[n].path)]
+        if both and not refit:
             raise DemError(f"--params {', '.join(both)} is fitted by --calibration {name} already: fit it without "
-                           f"that set, or leave it out of --params")
-    return sets
+                           f"that set, leave it out of --params, or fit it anew on that set with --refit-base")
+        refitted |= {n: fitted_by(name, PARAMETERS[n].path) for n in both}
+    return sets, refitted
 
 
 def _scene_text(test: str, info: dict, rows: pd.DataFrame, lateral_grains: int, crushing: bool,
