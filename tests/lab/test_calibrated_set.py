@@ -245,3 +245,28 @@ def test_the_static_fatigue_set_brings_its_crush_strength_and_the_50_hour_hold()
 
     note = compare.Comparison(compare.pd.DataFrame(), 1.0, 1.0, "conductivity", calibration=(FATIGUE,)).meaning
     assert f"{FATIGUE} was fitted on {CRUSH}, whose values it brings." in note
+
+
+def test_the_two_grade_set_refits_the_crush_sets_exponent_and_the_fatigue_sets_index_and_keeps_the_rest():
+    """carbo_lightweight_grades was fitted on 20/40 and 40/70 at once on top of the fatigue set (`lab calibrate
+    --refit-base`): its k and n replace the crush set's and the fatigue set's, whose other values (sigma0, m,
+    E) come along, and the strength names the sets that fitted each of its values."""
+    from demdeck.breakage import weibull
+
+    grades = "carbo_lightweight_grades"
+    c = materials.calibration(grades)
+    assert c["base_calibration"] == [FATIGUE] and c["refitted_base"] == {"size_exponent": CRUSH,
+                                                                         "stress_corrosion_index": FATIGUE}
+    assert calibrate.fit_products(c) == ["CARBO lightweight ceramic 20/40 (lightweight)",
+                                         "CARBO lightweight ceramic 40/70 (lightweight)"]
+    fit, crush = c["best"]["params"], materials.calibration(CRUSH)["best"]["params"]
+    scene = scene_from_dict(tomllib.loads(protocol_text(
+        "conductivity", product("CARBO lightweight ceramic 30/50 (lightweight)"), 4, calibration=grades)))
+    assert scene.breakage.size_exponent == fit["size_exponent"] != crush["size_exponent"]
+    assert scene.breakage.stress_corrosion_index == fit["stress_corrosion_index"]
+    assert scene.breakage.characteristic_strength_pa == crush["characteristic_strength_pa"]
+    assert scene.material.youngs_modulus_pa == materials.calibration(FATIGUE)["best"]["params"]["youngs_modulus_pa"]
+    st = weibull.strength(scene)
+    assert set(st.calibrated_by) == {grades, CRUSH} and st.size_exponent == fit["size_exponent"]
+    assert materials.fitted_by(grades, "breakage.size_exponent") == grades
+    assert materials.fitted_by(grades, "material.youngs_modulus_pa") == FATIGUE
