@@ -119,7 +119,8 @@ def cmd_calibrate(args) -> int:
     result = calibrate.calibrate(args.product, args.test, names, args.out, lambda study, out: _evaluate(args, study, out),
                                  budget=args.budget, lateral_grains=args.lateral_grains, engine=args.engine,
                                  crushing=args.crushing, seed=args.seed, replicates=args.replicates,
-                                 calibration=_calibration(args), refit_base=args.refit_base, start=args.start, step=args.step, log=lambda m: print(m, file=sys.stderr))
+                                 calibration=_calibration(args), refit_base=args.refit_base, start=args.start,
+                                 step=args.step, log=lambda m: print(m, file=sys.stderr))
     best = result["best"]
     print("best: " + ", ".join(f"{k} = {v:.4g}" for k, v in best["params"].items())
           + f" (objective {best['objective']:.4g}); {args.out}/{calibrate.CALIBRATION_JSON}, {args.out}/{calibrate.FIGURE}")

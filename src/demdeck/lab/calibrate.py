@@ -305,9 +305,10 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     candidate's scene keeps (`material.calibration`: the fit's base, recorded as `base_calibration`; a set
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
     of `names` unless `refit_base`: then the fit's value replaces the base's (recorded as `refitted_base`, and
-    the shipped set's own value wins over its base's). `start`: a shipped calibrated set that fits each of `names`, where the search starts (a refit
-    from where an earlier fit stopped; default: the sourced strength for a crush fit, mid-range otherwise),
-    `step` CMA-ES's first step on the parameters' [0, 1] scale (None: STEP). Returns what calibration.json holds."""
+    the shipped set's own value wins over its base's). `start`: a shipped calibrated set that fits each of
+    `names`, where the search starts (a refit from where an earlier fit stopped; default: the sourced strength
+    for a crush fit, mid-range otherwise); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
+    STEP). Returns what calibration.json holds."""
     from datetime import datetime, timezone
 
     import cma
@@ -479,11 +480,11 @@ def _base(calibration: tuple[str, ...] | None, names: list[str], refit: bool = F
     sets = check_calibration(calibration or None, "--calibration", DemError)
     refitted: dict[str, str] = {}
     for name in sets:
-        both = [n for n in names if fitted_by(name, PARAMETERS[n].path)]
+        both = {n: by for n in names if (by := fitted_by(name, PARAMETERS[n].path))}
         if both and not refit:
             raise DemError(f"--params {', '.join(both)} is fitted by --calibration {name} already: fit it without "
                            f"that set, leave it out of --params, or fit it anew on that set with --refit-base")
-        refitted |= {n: fitted_by(name, PARAMETERS[n].path) for n in both}
+        refitted |= both
     return sets, refitted
 
 
