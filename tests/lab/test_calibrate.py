@@ -301,6 +301,13 @@ def test_a_refit_starts_at_a_shipped_sets_values_and_records_where_and_how_far_i
     at = calibrate._start_at("carbo_lightweight_crush", names, "ceramic_lightweight")
     assert [calibrate.PARAMETERS[n].value(u) for n, u in zip(names, at)] == pytest.approx([best[n] for n in names])
     assert at[1] < 0.1                                   # m 1.95 of 1.5-12, where the sourced start stops at 0.1
+    # a set's values brought from its base sets count: the two-grade set's own k with the crush set's sigma0 and m
+    # (through the fatigue set it was fitted on), as `lab run --calibration` sets them
+    grades = calibrate._start_at("carbo_lightweight_grades", names, "ceramic_lightweight")
+    own = calibration("carbo_lightweight_grades")["best"]["params"]["size_exponent"]
+    assert [calibrate.PARAMETERS[n].value(u) for n, u in zip(names, grades)] == \
+        pytest.approx([best["characteristic_strength_pa"], best["weibull_modulus"], own])
+    assert own != pytest.approx(best["size_exponent"])
     studies = []
 
     def run_generation(study, out):       # no engine: a study of no cases, every candidate unscored
@@ -337,9 +344,9 @@ def test_a_refit_starts_at_a_shipped_sets_values_and_records_where_and_how_far_i
     (["--product", LIGHT_20_40, "--calibration", "no_such_set"], "--calibration must be one of"),
     (["--product", LIGHT_20_40, "--crushing"], "--crushing is a switch of the conductivity test"),
     # a refit starts from a set of the products' class that fits every parameter of the fit
-    (["--product", LIGHT_20_40, "--start", "carbo_lightweight_fatigue"],
-     "--start carbo_lightweight_fatigue does not fit characteristic_strength_pa, weibull_modulus: a fit starts "
-     "from a set that fits each of --params"),
+    (["--product", LIGHT_20_40, "--start", "carbo_lightweight_40_70"],
+     "--start carbo_lightweight_40_70 does not give characteristic_strength_pa, weibull_modulus: a fit starts "
+     "from a set that gives each of --params (it gives friction, youngs_modulus_pa)"),
     (["--product", LIGHT_20_40, "--start", "carbohsp_40_70"],
      "--start carbohsp_40_70 was fitted on ceramic_bauxite, not the products' ceramic_lightweight"),
     (["--product", LIGHT_20_40, "--start", "no_such_set"], "--start must be one of"),

@@ -523,19 +523,21 @@ def _start(names: list[str], proppant: str) -> list[float]:
 
 
 def _start_at(name: str, names: list[str], proppant: str) -> list[float]:
-    """The search's start on [0, 1] at the values of the shipped calibrated set `name` (`--start`): a set of
-    the products' class that fits each of `names`; DemError naming --start otherwise."""
+    """The search's start on [0, 1] at the values the shipped calibrated set `name` gives (`--start`; its own
+    fitted values and those it brings from its base sets, materials.calibrated_values): a set of the products'
+    class that gives each of `names`; DemError naming --start otherwise."""
     from demdeck.lab.protocols import check_calibration
-    from demdeck.scene.materials import calibration
+    from demdeck.scene.materials import calibrated_values
 
-    c = calibration(check_calibration(name, "--start", DemError)[0])
-    if c["proppant"] != proppant:
-        raise DemError(f"--start {name} was fitted on {c['proppant']}, not the products' {proppant}")
-    missing = [n for n in names if n not in c["best"]["params"]]
+    fitted_on, values = calibrated_values(check_calibration(name, "--start", DemError)[0])
+    if fitted_on != proppant:
+        raise DemError(f"--start {name} was fitted on {fitted_on}, not the products' {proppant}")
+    gives = [n for n, p in PARAMETERS.items() if p.path in values]
+    missing = [n for n in names if n not in gives]
     if missing:
-        raise DemError(f"--start {name} does not fit {', '.join(missing)}: a fit starts from a set that fits each "
-                       f"of --params (it fits {', '.join(c['best']['params'])})")
-    return [min(max(PARAMETERS[n].position(float(c["best"]["params"][n])), 0.0), 1.0) for n in names]
+        raise DemError(f"--start {name} does not give {', '.join(missing)}: a fit starts from a set that gives "
+                       f"each of --params (it gives {', '.join(gives)})")
+    return [min(max(PARAMETERS[n].position(float(values[PARAMETERS[n].path])), 0.0), 1.0) for n in names]
 
 
 def _with_step(setting: dict, scene_text: str) -> dict:
