@@ -10,9 +10,9 @@ of their own (DIR itself for one product, DIR/product_1, DIR/product_2, ... for 
 Every product must have the role `calibration` in the lab data set, and only its rows of the test are read:
 the rows come from lab.data.rows(role="calibration", product=...), so a validation product can never enter
 a fit (tests/lab/test_calibrate.py). Each parameter is searched on [0, 1] mapped to its range
-(PARAMETERS: linearly, or logarithmically for a modulus), starting from the middle (conductivity) or from
-the proppant's sourced strength (crush: scene/materials.py STRENGTHS, so the first generation does not crush
-every grain); a generation's candidates are the `[[cases]]` of one study per product run in FOLDER/study
+(PARAMETERS: linearly, or logarithmically for a modulus), each breakage parameter starting at the
+proppant's sourced value (scene/materials.py STRENGTHS, in either test, so the first generation does not
+crush every grain), the others from the middle of their range; a generation's candidates are the `[[cases]]` of one study per product run in FOLDER/study
 (local pool or Slurm, resumable: a case is keyed by its scene's hash, so a rerun finds its evaluations done).
 The objective is the mean squared log ratio over every product's rows, mean((ln(demdeck / lab))^2); a
 candidate with no positive value at a lab stress (a case that failed) scores FAILED_OBJECTIVE, and its
@@ -306,8 +306,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
     of `names` unless `refit_base`: then the fit's value replaces the base's (recorded as `refitted_base`, and
     the shipped set's own value wins over its base's). `start`: a shipped calibrated set that fits each of
-    `names`, where the search starts (a refit from where an earlier fit stopped; default: the sourced strength
-    for a crush fit, mid-range otherwise); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
+    `names`, where the search starts (a refit from where an earlier fit stopped; default: _start, the sourced
+    strength, mid-range otherwise); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
     STEP). Returns what calibration.json holds."""
     from datetime import datetime, timezone
 
@@ -348,8 +348,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     rows = fit_rows(products, test)
     quantity = QUANTITY[test]
     infos = [lab_product(p) for p in products]
-    x0 = (_start_at(start, names, infos[0]["material"]) if start is not None else
-          _start(names, infos[0]["material"]) if test == "crush" else [0.5] * len(names))
+    material = infos[0]["material"]
+    x0 = _start_at(start, names, material) if start is not None else _start(names, material)
     for w in calibration_size_warnings(base or None, lateral_grains):   # a base set fitted on another width
         log(f"demdeck: warning: {w}")
     for n, name in refitted.items():
@@ -511,15 +511,17 @@ def _stresses(test: str, rows: pd.DataFrame, info: dict) -> list[float]:
 
 
 def _start(names: list[str], proppant: str) -> list[float]:
-    """The search's start on [0, 1]: each breakage parameter at the proppant's sourced value
-    (scene/materials.py STRENGTHS; the size exponent at its default 3), kept inside [0.1, 0.9]."""
+    """The search's start on [0, 1]: each sourced breakage parameter at the proppant's value
+    (scene/materials.py STRENGTHS; the size exponent at its default 3), kept inside [0.1, 0.9]; every other
+    parameter (a contact's, the stress corrosion index) mid-range. In the conductivity test too: mid-range is
+    32 MPa, and 44 MPa crushed a 4-across bauxite 20/40 pack of 160 grains to 695 bodies at 2000 psi."""
     from demdeck.breakage.weibull import COAT_RETAINED
     from demdeck.scene.materials import STRENGTHS
 
     st = STRENGTHS[proppant]
     sourced = {"characteristic_strength_pa": st.characteristic_strength_pa, "weibull_modulus": st.weibull_modulus,
                "size_exponent": st.size_exponent, "coat_retained_fraction": COAT_RETAINED[proppant]}
-    return [min(max(PARAMETERS[n].position(sourced[n]), 0.1), 0.9) for n in names]
+    return [min(max(PARAMETERS[n].position(sourced[n]), 0.1), 0.9) if n in sourced else 0.5 for n in names]
 
 
 def _start_at(name: str, names: list[str], proppant: str) -> list[float]:
