@@ -289,7 +289,8 @@ def test_a_crush_fit_reads_the_fines_rows_of_every_grade_and_scores_them_togethe
     start = [p.value(u) for p, u in zip(params, calibrate._start(names, "ceramic_lightweight"))]
     assert start[:2] == pytest.approx([200e6, 5.0]) and 2.5 < start[2] < 3.0
     # so does a conductivity fit's strength (mid-range is 32 MPa: 44 MPa crushed a 4-across bauxite 20/40 pack of
-    # 160 grains to 695 bodies at 2000 psi); a parameter with no sourced value, a contact's or the stress corrosion index, starts mid-range
+    # 160 grains to 695 bodies at 2000 psi); a parameter with no sourced value (a contact's, the stress
+    # corrosion index) starts mid-range
     names = ["characteristic_strength_pa", "stress_corrosion_index", "friction"]
     start = [calibrate.PARAMETERS[n].value(u) for n, u in zip(names, calibrate._start(names, "ceramic_bauxite"))]
     assert start == pytest.approx([300e6, math.sqrt(11.0 * 100.0), 0.55])
@@ -348,7 +349,7 @@ def test_a_refit_starts_at_a_shipped_sets_values_and_records_where_and_how_far_i
      "--params characteristic_strength_pa, weibull_modulus is fitted by --calibration carbo_lightweight_crush"),
     (["--product", LIGHT_20_40, "--calibration", "no_such_set"], "--calibration must be one of"),
     (["--product", LIGHT_20_40, "--crushing"], "--crushing is a switch of the conductivity test"),
-    # a refit starts from a set of the products' class that fits every parameter of the fit
+    # a refit starts from a set of the products' class that gives every parameter of the fit
     (["--product", LIGHT_20_40, "--start", "carbo_lightweight_40_70"],
      "--start carbo_lightweight_40_70 does not give characteristic_strength_pa, weibull_modulus: a fit starts "
      "from a set that gives each of --params (it gives friction, youngs_modulus_pa)"),

@@ -174,8 +174,8 @@ def _add_calibrate(lab_sub) -> None:
                         "conductivity); calibration.json records them")
     p.add_argument("--start", default=None, metavar="SET",
                    help="start the search at a shipped calibrated set's values of --params (its own or its base "
-                        "sets'; it must give each): a refit from where that fit stopped (default: a breakage parameter at "
-                        "the class's sourced value, any other mid-range)")
+                        "sets'; it must give each): a refit from where that fit stopped (default: a breakage "
+                        "parameter at the class's sourced value, any other mid-range)")
     p.add_argument("--step", type=float, default=None,
                    help="CMA-ES's first step, as a fraction of each parameter's range (0.01-0.5; default 0.3, a "
                         "third: smaller refines around --start)")

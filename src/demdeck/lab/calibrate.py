@@ -12,8 +12,9 @@ the rows come from lab.data.rows(role="calibration", product=...), so a validati
 a fit (tests/lab/test_calibrate.py). Each parameter is searched on [0, 1] mapped to its range
 (PARAMETERS: linearly, or logarithmically for a modulus), each breakage parameter starting at the
 proppant's sourced value (scene/materials.py STRENGTHS, in either test, so the first generation does not
-crush every grain), the others from the middle of their range; a generation's candidates are the `[[cases]]` of one study per product run in FOLDER/study
-(local pool or Slurm, resumable: a case is keyed by its scene's hash, so a rerun finds its evaluations done).
+crush every grain), the others from the middle of their range; a generation's candidates are the
+`[[cases]]` of one study per product run in FOLDER/study (local pool or Slurm, resumable: a case is keyed by
+its scene's hash, so a rerun finds its evaluations done).
 The objective is the mean squared log ratio over every product's rows, mean((ln(demdeck / lab))^2); a
 candidate with no positive value at a lab stress (a case that failed) scores FAILED_OBJECTIVE, and its
 evaluation in calibration.json lists those stresses (`unscored_stresses_psi`, per product). A crush pack that
@@ -305,7 +306,7 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     candidate's scene keeps (`material.calibration`: the fit's base, recorded as `base_calibration`; a set
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
     of `names` unless `refit_base`: then the fit's value replaces the base's (recorded as `refitted_base`, and
-    the shipped set's own value wins over its base's). `start`: a shipped calibrated set that fits each of
+    the shipped set's own value wins over its base's). `start`: a shipped calibrated set that gives each of
     `names`, where the search starts (a refit from where an earlier fit stopped; default: _start, the sourced
     strength, mid-range otherwise); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
     STEP). Returns what calibration.json holds."""
