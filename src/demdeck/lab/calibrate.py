@@ -307,8 +307,8 @@ def calibrate(products: list[str], test: str, names: list[str], out: Path, run_g
     shipped from this fit brings them along, scene/materials.py calibrated_values); none of them may fit one
     of `names` unless `refit_base`: then the fit's value replaces the base's (recorded as `refitted_base`, and
     the shipped set's own value wins over its base's). `start`: a shipped calibrated set that gives each of
-    `names`, where the search starts (a refit from where an earlier fit stopped; default: _start, the sourced
-    strength, mid-range otherwise); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
+    `names`, where the search starts (a refit from where an earlier fit stopped; default: _start, each breakage
+    parameter at the class's sourced value, any other mid-range); `step`: CMA-ES's first step on the parameters' [0, 1] scale (None:
     STEP). Returns what calibration.json holds."""
     from datetime import datetime, timezone
 
